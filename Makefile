@@ -1,0 +1,33 @@
+# valverig: every target sets itself up (.venv, dependencies), so a fresh clone needs only
+# `make run` or `make test`.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: install run test lint bench clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	@touch $(STAMP)
+
+run: install
+	$(BIN)/valverig serve --host 127.0.0.1 --port 8000
+
+lint: install
+	$(BIN)/ruff check backend tests bench
+
+# pytest exits 5 when it collects nothing; that is a failure of the suite, not a pass.
+test: install
+	$(BIN)/ruff check backend tests bench
+	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+
+bench: install
+	$(BIN)/python bench/run_all.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache

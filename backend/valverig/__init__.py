@@ -1,0 +1,3 @@
+"""valverig: supervisory software of a hydraulic HIL test rig for quarter-turn valve actuators."""
+
+__version__ = "0.1.0"

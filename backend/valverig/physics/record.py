@@ -1,0 +1,200 @@
+"""The flat SI parameter record handed to the compiled simulator, built from the typed
+parameter objects, a profile, a strategy and simulation options.
+
+One numpy structured scalar per run (a batch is an array of them); numba reads the fields by
+name. Derived quantities (areas, valve coefficients, discrete filter matrices, the adjustable
+compliance of sec. 4.6) are computed here once, never in the loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from .parameters import ControllerSettings, PositionerParameters, RigParameters
+from .profiles import TorqueProfile
+from .units import BAR, DEG, L_MIN, LITRE, P_ATM_PA
+
+FIELDS = (
+    # strategy and options
+    "strategy", "smooth_friction", "seed", "rigid_j", "rigid_c",
+    # geometry and cylinder
+    "R", "xp", "yc", "l0", "S", "A_cap", "A_ann", "V_dead", "Eb", "C_i", "P_max", "run",
+    "alpha_c", "alpha_o",
+    # strategy B node
+    "V_node", "Q_pump", "k_rv", "wn_rv", "xi_rv", "Q_rv_max", "acc_V0", "acc_p0", "acc_kappa",
+    "K_d", "dist_transit", "P_floor",
+    # strategy A supply and valve
+    "P_set", "V_s", "sacc_V0", "sacc_p0", "c_port", "K_v", "wv", "ev", "C_L",
+    # rig mechanics
+    "J_r0", "m_p", "J_cyl", "k_j", "c_j", "mu_s_r", "mu_k_r", "r_j_r", "seal_k", "seal_s",
+    "seal_visc", "v_st", "w_st",
+    # sensors
+    "noise", "enc_q",
+    # positioner under test
+    "a_y", "A_pn", "V_dpn", "n_pn", "T0", "p_sup_abs", "F_s0", "k_s", "C_max", "b_crit", "T_v",
+    "Kp_pos", "Ki_pos", "db_pos", "pos_every", "J_p0", "m_pn", "k_c", "c_c", "mu_s_y",
+    "mu_k_y", "r_j_y", "r_roll", "sealpn_k", "sealpn_s", "th_lo", "th_hi", "k_stop", "c_stop",
+    # controllers
+    "h", "n_sub", "Tc", "wc_A", "revA_delay", "revA_ramp", "dp_min_A", "w_B", "kp_max_B",
+    "Psl_max", "revB_hold", "revB_ramp", "revB_tol", "a_vel",
+    "fAd00", "fAd01", "fAd10", "fAd11", "fBd0", "fBd1",
+)
+RECORD_DTYPE = np.dtype([(f, np.float64) for f in FIELDS])
+
+FLOW_CONTROL = 1.0
+PRESSURE_LIMITATION = 0.0
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    """How to simulate: step size, rigid options of sec. 7, friction variant, noise seed."""
+
+    dt_s: float = 1e-4
+    seed: int = 1
+    rigid_coupling: bool = False
+    rigid_joints: bool = False
+    smooth_friction: bool = False  # the validation variant of sec. 8.5
+    noise: bool = True
+    quantisation: bool = True
+
+
+def torque_class(profile: TorqueProfile, rig: RigParameters) -> float:
+    """s_M: the profile's maximum torque over the rig's nominal torque class (sec. 4.6)."""
+    return profile.max_torque_nm / rig.nominal_torque_nm
+
+
+def _filter_matrices(f_hz: float, zeta: float, Tc: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ZOH discretisation of x'' = ω^2 (u - x) - 2ζω x' (the torque filter)."""
+    w = 2 * math.pi * f_hz
+    A = np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]])
+    B = np.array([[0.0], [w * w]])
+    M = np.zeros((3, 3))
+    M[:2, :2] = A * Tc
+    M[:2, 2:] = B * Tc
+    E = expm(M)
+    return E[:2, :2], E[:2, 2]
+
+
+def build_record(
+    *,
+    strategy: str,
+    rig: RigParameters,
+    positioner: PositionerParameters,
+    controller: ControllerSettings,
+    profile: TorqueProfile,
+    options: SimOptions,
+) -> np.void:
+    r = np.zeros((), dtype=RECORD_DTYPE)
+    if strategy not in ("pressure_limitation", "flow_control"):
+        raise ValueError(f"strategy must be pressure_limitation or flow_control, got {strategy!r}")
+    r["strategy"] = FLOW_CONTROL if strategy == "flow_control" else PRESSURE_LIMITATION
+    r["smooth_friction"] = float(options.smooth_friction)
+    r["seed"] = float(options.seed)
+    rigid_j = options.rigid_joints or rig.joint_stiffness_n_m is None
+    rigid_c = options.rigid_coupling or positioner.coupling_stiffness_nm_rad is None
+    r["rigid_j"] = float(rigid_j)
+    r["rigid_c"] = float(rigid_c)
+    # geometry
+    r["R"], r["xp"], r["yc"] = rig.crank_radius_m, rig.pivot_x_m, rig.pivot_y_m
+    r["l0"], r["S"] = rig.l0_m, rig.stroke_m
+    r["A_cap"], r["A_ann"] = rig.cap_area_m2, rig.annulus_area_m2
+    r["V_dead"] = rig.dead_volume_l * LITRE
+    r["Eb"] = rig.bulk_modulus_pa
+    r["C_i"] = rig.cylinder_leakage_m3_s_pa
+    r["P_max"] = rig.pressure_limit_bar * BAR
+    run = profile.run_deg * DEG
+    r["run"] = run
+    r["alpha_c"], r["alpha_o"] = -0.5 * run, 0.5 * run
+    # B node; adjustable compliance (sec. 4.6 item 3): p0 -> s_M p0, k -> k / s_M
+    s_m = torque_class(profile, rig) if rig.adjustable_compliance else 1.0
+    r["V_node"] = rig.node_volume_l * LITRE
+    r["Q_pump"] = rig.pump_flow_l_min * L_MIN
+    r["k_rv"] = rig.relief_gain_m3_s_pa / s_m
+    r["wn_rv"] = 2 * math.pi * rig.relief_natural_freq_hz
+    r["xi_rv"] = rig.relief_damping
+    r["Q_rv_max"] = rig.relief_max_flow_l_min * L_MIN
+    r["acc_V0"] = rig.accumulator_volume_l * LITRE
+    p0 = rig.accumulator_precharge_bar_abs * BAR * s_m
+    r["acc_p0"] = p0
+    r["acc_kappa"] = rig.accumulator_kappa
+    r["K_d"] = rig.distributor_flow_l_min * L_MIN / math.sqrt(2.0 * BAR)
+    r["dist_transit"] = rig.distributor_transit_s
+    r["P_floor"] = 1.25 * p0 - P_ATM_PA  # keeps the gas in play (sec. 4.1)
+    # A supply and valve
+    r["P_set"] = rig.supply_set_bar * BAR
+    r["V_s"] = rig.supply_volume_l * LITRE
+    r["sacc_V0"] = rig.supply_accumulator_volume_l * LITRE
+    r["sacc_p0"] = rig.supply_accumulator_precharge_bar_abs * BAR
+    r["c_port"] = rig.port_compliance_m3_pa
+    r["K_v"] = rig.valve_nominal_flow_l_min * L_MIN / math.sqrt(rig.valve_nominal_drop_bar * BAR)
+    r["wv"] = 2 * math.pi * rig.valve_natural_freq_hz
+    r["ev"] = rig.valve_damping
+    r["C_L"] = rig.valve_null_leakage_m3_s_pa
+    # mechanics
+    r["J_r0"], r["m_p"], r["J_cyl"] = (rig.shaft_inertia_kg_m2, rig.piston_mass_kg,
+                                       rig.cylinder_inertia_kg_m2)
+    r["k_j"] = rig.joint_stiffness_n_m or 0.0
+    r["c_j"] = rig.joint_damping_n_s_m
+    r["mu_s_r"], r["mu_k_r"] = rig.joint_friction_static, rig.joint_friction_kinetic
+    r["r_j_r"] = rig.joint_radius_m
+    r["seal_k"], r["seal_s"] = rig.seal_friction_kinetic_n, rig.seal_friction_static_n
+    r["seal_visc"] = rig.seal_viscous_n_s_m
+    r["v_st"], r["w_st"] = 1e-3, 5e-3
+    r["noise"] = rig.torque_noise_nm if options.noise else 0.0
+    r["enc_q"] = 2 * math.pi / rig.encoder_counts if options.quantisation else 0.0
+    # positioner under test
+    pp = positioner
+    r["a_y"] = pp.yoke_arm_m
+    r["A_pn"] = math.pi / 4 * pp.piston_bore_m**2
+    r["V_dpn"] = pp.dead_volume_l * LITRE
+    r["n_pn"], r["T0"] = pp.polytropic_n, pp.supply_temperature_k
+    r["p_sup_abs"] = pp.supply_pressure_bar * BAR + P_ATM_PA
+    r["F_s0"], r["k_s"] = pp.spring_preload_n, pp.spring_rate_n_m
+    r["C_max"], r["b_crit"] = pp.valve_conductance_m3_s_pa, pp.critical_pressure_ratio
+    r["T_v"] = pp.valve_time_constant_s
+    r["Kp_pos"], r["Ki_pos"] = pp.kp_per_rad, pp.ki_per_rad_s
+    r["db_pos"] = pp.dead_band_pct / 100.0 * run
+    r["J_p0"], r["m_pn"] = pp.shaft_inertia_kg_m2, pp.piston_mass_kg
+    r["k_c"] = pp.coupling_stiffness_nm_rad or 0.0
+    r["c_c"] = pp.coupling_damping_nm_s_rad
+    r["mu_s_y"], r["mu_k_y"] = pp.joint_friction_static, pp.joint_friction_kinetic
+    r["r_j_y"], r["r_roll"] = pp.joint_radius_m, pp.roller_radius_m
+    r["sealpn_k"], r["sealpn_s"] = pp.seal_friction_kinetic_n, pp.seal_friction_static_n
+    r["th_lo"] = -0.5 * run - pp.travel_stop_margin_deg * DEG
+    r["th_hi"] = 0.5 * run + pp.travel_stop_margin_deg * DEG
+    r["k_stop"], r["c_stop"] = 1e6, 2e3
+    # rates: plant step h, controller period Tc = n_sub h, positioner every pos_every steps
+    h = options.dt_s
+    n_sub = round(1.0 / (controller.rate_hz * h))
+    if n_sub < 1 or abs(n_sub * h * controller.rate_hz - 1.0) > 1e-9:
+        raise ValueError("the control period must be a whole number of plant steps")
+    pos_every = max(1, round(1.0 / (pp.rate_hz * h)))
+    r["h"], r["n_sub"], r["Tc"] = h, n_sub, n_sub * h
+    r["pos_every"] = pos_every
+    Tc = n_sub * h
+    r["wc_A"] = 2 * math.pi * controller.flow_crossover_hz
+    r["revA_delay"], r["revA_ramp"] = (controller.flow_reversal_delay_s,
+                                       controller.flow_reversal_ramp_s)
+    r["dp_min_A"] = controller.flow_min_edge_drop_bar * BAR
+    r["w_B"] = 2 * math.pi * controller.pressure_bandwidth_hz
+    r["kp_max_B"] = controller.pressure_kp_max
+    r["Psl_max"] = controller.pressure_correction_max_bar * BAR
+    r["revB_hold"], r["revB_ramp"] = controller.reversal_hold_s, controller.reversal_ramp_s
+    r["revB_tol"] = controller.reversal_tolerance_bar * BAR
+    r["a_vel"] = math.exp(-2 * math.pi * controller.velocity_filter_hz * Tc)
+    Ad, Bd = _filter_matrices(rig.torque_filter_hz, 0.707, Tc)
+    r["fAd00"], r["fAd01"], r["fAd10"], r["fAd11"] = Ad[0, 0], Ad[0, 1], Ad[1, 0], Ad[1, 1]
+    r["fBd0"], r["fBd1"] = Bd[0], Bd[1]
+    return r[()]
+
+
+def profile_arrays(profile: TorqueProfile) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Both curves on the union of their angle grids (exact for linear interpolation), in rad
+    of rig angle α and N·m."""
+    ang = np.union1d(profile.opening.angle_deg, profile.closing.angle_deg)
+    alpha = (ang - 0.5 * profile.run_deg) * DEG
+    return alpha, profile.opening(ang).astype(float), profile.closing(ang).astype(float)

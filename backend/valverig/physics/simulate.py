@@ -1,0 +1,370 @@
+"""Fixed-step simulation of test sequences: controllers at the control rate with ZOH and one
+period of delay, the plant with RK4 at 0.1 ms (physics.md sec. 8.5), batch over N runs.
+
+One compiled loop (:func:`run_sequence`) per run; a batch runs them on a thread pool (the loop
+releases the GIL), so N runs in one call give exactly the numbers of N single calls. Metrics are
+streamed inside the loop; full traces are kept only when asked for.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from .controllers.base import controller_init, controller_step, new_controller_state, new_outputs
+from .controllers.common import O_DIST, O_I, O_MFEED, O_MREF, O_PREF, O_PSTAR
+from .kinematics import transmission
+from .metrics import (
+    MT_EMAX,
+    MT_FINAL_ERR,
+    MT_MMAX,
+    MT_N,
+    MT_NX,
+    MT_OVERSHOOT,
+    MT_PEAK_P,
+    MT_STABLE,
+    MT_STEPS,
+    MT_STOP_T,
+    MT_SUM_E2,
+    NMT,
+    RunMetrics,
+    metrics_from_arrays,
+)
+from .parameters import ControllerSettings, PositionerParameters, RigParameters
+from .plant import derivatives, new_discrete, new_scratch, plant_advance
+from .profiles import TorqueProfile, check_reach
+from .record import SimOptions, build_record, profile_arrays
+from .sensors import new_rng, sample
+from .sequence import HOLD, RAMP, ExpandedSequence, Step, default_sequence, expand
+from .state import (
+    D_DIST,
+    D_DIST_TGT,
+    D_MC,
+    D_ONSTOP,
+    D_PANN,
+    D_PCAP,
+    D_QD,
+    D_STUCK_P,
+    D_STUCK_R,
+    NM,
+    NU,
+    U_DIST,
+    U_I,
+    U_PREF,
+    U_THREF,
+    X_ALPHA,
+    X_PANN,
+    X_PCAP,
+    X_PN,
+    X_PPN,
+    X_PS,
+    X_TH,
+    X_VP,
+    X_XP,
+    X_Z,
+)
+from .units import BAR, DEG, L_MIN, P_ATM_PA
+
+TRACE_CHANNELS = (
+    "time_s", "setpoint_deg", "angle_deg", "actuator_angle_deg", "torque_ref_nm", "torque_nm",
+    "pressure_ref_bar", "pressure_bar", "pressure_cap_bar", "pressure_annulus_bar",
+    "supply_pressure_bar", "air_pressure_bar", "valve_command", "relief_flow_l_min", "on_stop",
+)
+TRACE_UNITS = {
+    "time_s": "s", "setpoint_deg": "deg", "angle_deg": "deg", "actuator_angle_deg": "deg",
+    "torque_ref_nm": "N·m", "torque_nm": "N·m", "pressure_ref_bar": "bar", "pressure_bar": "bar",
+    "pressure_cap_bar": "bar", "pressure_annulus_bar": "bar", "supply_pressure_bar": "bar",
+    "air_pressure_bar": "bar", "valve_command": "1", "relief_flow_l_min": "L/min",
+    "on_stop": "1",
+}
+NTR = len(TRACE_CHANNELS)
+STROKE_TOL_FRACTION = 0.01  # a stroke ends when the valve is within 1 % of span of the target
+
+
+@njit(cache=True)
+def initial_state(x, d, p, prof_a, prof_o, prof_c) -> float:
+    """The shared initial state of physics.md sec. 8.6; returns Mref(0)."""
+    for i in range(x.shape[0]):
+        x[i] = 0.0
+    for i in range(d.shape[0]):
+        d[i] = 0.0
+    m0 = prof_o[0] if prof_a[0] >= p.alpha_c else prof_o[0]
+    ac = p.alpha_c
+    alpha = ac if p.rigid_c > 0.5 else ac - m0 / p.k_c
+    x[X_ALPHA] = alpha
+    x[X_TH] = ac
+    l, tau, _ = transmission(alpha, p.R, p.xp, p.yc)
+    F = -m0 / tau
+    xk = l - p.l0
+    x[X_XP] = xk if p.rigid_j > 0.5 else xk + F / p.k_j
+    x[X_VP] = 0.0
+    # air chamber at the frictionless balance of Mref(0) and the spring at θ_c
+    c = math.cos(ac)
+    F_pin = m0 * c * c / p.a_y
+    x[X_PPN] = (F_pin + p.F_s0) / p.A_pn + P_ATM_PA
+    x[X_Z] = p.Q_pump
+    if p.strategy > 0.5:
+        x[X_PS] = p.P_set
+        x[X_PCAP] = 10.0e5
+        x[X_PANN] = (p.A_cap * x[X_PCAP] - F) / p.A_ann
+    else:
+        x[X_PN] = -F / p.A_ann
+    d[D_STUCK_R] = 1.0
+    d[D_STUCK_P] = 1.0
+    d[D_DIST] = 1.0
+    d[D_DIST_TGT] = 1.0
+    return m0
+
+
+@njit(nogil=True, cache=True)
+def run_sequence(p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs, ndirs, n_ctrl,
+                 rng, trace, record, metrics, strokes, x, d) -> None:
+    """Simulate one run over the expanded sequence (angles a0s/a1s in rad of α)."""
+    scratch = np.zeros((6, 16))
+    cs = np.zeros(20)
+    o = np.zeros(8)
+    m = np.zeros(NM)
+    u = np.zeros(NU)
+    pending = np.zeros(NU)
+    m0 = initial_state(x, d, p, prof_a, prof_o, prof_c)
+    u[U_THREF] = p.alpha_c
+    u[U_DIST] = 1.0
+    u[U_PREF] = x[X_PN] - p.Q_pump / p.k_rv
+    aux = scratch[5]
+    derivatives(x, p, u, d, scratch[0], aux)
+    d[D_MC] = aux[4]
+    d[D_PCAP] = aux[5]
+    d[D_PANN] = aux[6]
+    sample(x, d, p, rng, m)
+    m[1] = m0  # the filter starts at Mref(0)
+    controller_init(cs, m, p, m0)
+    pending[U_PREF] = u[U_PREF]
+    pending[U_DIST] = 1.0
+    pending[U_THREF] = p.alpha_c
+    n_sub = int(p.n_sub)
+    Tc = p.Tc
+    nseg = kinds.shape[0]
+    seg = 0
+    run = p.run
+    stroke_pending = -1
+    tol = STROKE_TOL_FRACTION * run
+    last_ramp = -1
+    for k in range(n_ctrl):
+        t = k * Tc
+        while seg < nseg - 1 and t >= t1s[seg] - 1e-9:
+            seg += 1
+        kind = kinds[seg]
+        dur = t1s[seg] - t0s[seg]
+        frac = min(max((t - t0s[seg]) / dur, 0.0), 1.0) if dur > 0 else 1.0
+        a_ref = a0s[seg] + frac * (a1s[seg] - a0s[seg])
+        if kind == RAMP and last_ramp != seg:
+            if stroke_pending >= 0:
+                strokes[stroke_pending] = np.nan
+            stroke_pending = seg
+            last_ramp = seg
+        sample(x, d, p, rng, m)
+        controller_step(cs, m, p, prof_a, prof_o, prof_c, seg, kind, float(dirs[seg]),
+                        float(ndirs[seg]), t - t0s[seg], o)
+        # metrics (streamed)
+        am = m[0]
+        if stroke_pending >= 0 and abs(am - a1s[stroke_pending]) <= tol:
+            strokes[stroke_pending] = t - t0s[stroke_pending]
+            stroke_pending = -1
+        if kind == RAMP:
+            e = (o[O_MREF] - o[O_MFEED]) / metrics[MT_MMAX]
+            metrics[MT_SUM_E2] += e * e
+            metrics[MT_N] += 1.0
+            if abs(e) > metrics[MT_EMAX]:
+                metrics[MT_EMAX] = abs(e)
+            if d[D_ONSTOP] > 0.5:
+                metrics[MT_STOP_T] += Tc
+        elif last_ramp >= 0:
+            ov = dirs[last_ramp] * (am - a1s[last_ramp]) / DEG
+            if ov > metrics[MT_OVERSHOOT]:
+                metrics[MT_OVERSHOOT] = ov
+        if p.strategy > 0.5:
+            p_ctrl = max(d[D_PCAP], d[D_PANN])
+        else:
+            p_ctrl = x[X_PN]
+        if p_ctrl > metrics[MT_PEAK_P]:
+            metrics[MT_PEAK_P] = p_ctrl
+        metrics[MT_FINAL_ERR] = abs(a_ref - am) / DEG
+        if record:
+            tr = trace[k]
+            tr[0] = t
+            tr[1] = a_ref / DEG + 0.5 * run / DEG
+            tr[2] = am / DEG + 0.5 * run / DEG
+            tr[3] = x[X_TH] / DEG + 0.5 * run / DEG
+            tr[4] = o[O_MREF]
+            tr[5] = o[O_MFEED]
+            if p.strategy > 0.5:
+                tr[6] = np.nan
+                tr[7] = (d[D_PANN] if o[6] > 0 else d[D_PCAP]) / BAR
+                tr[10] = x[X_PS] / BAR
+                tr[12] = o[O_I]
+            else:
+                tr[6] = o[O_PSTAR] / BAR
+                tr[7] = x[X_PN] / BAR
+                tr[10] = np.nan
+                tr[12] = d[D_DIST]
+            tr[8] = d[D_PCAP] / BAR
+            tr[9] = d[D_PANN] / BAR
+            tr[11] = (x[X_PPN] - P_ATM_PA) / BAR
+            tr[13] = d[D_QD] / L_MIN
+            tr[14] = d[D_ONSTOP]
+        # ZOH with one period of delay: apply what was computed at the previous sample
+        u[U_I] = pending[U_I]
+        u[U_PREF] = pending[U_PREF]
+        u[U_DIST] = pending[U_DIST]
+        pending[U_I] = o[O_I]
+        pending[U_PREF] = o[O_PREF]
+        pending[U_DIST] = o[O_DIST]
+        u[U_THREF] = a_ref
+        plant_advance(x, d, p, u, n_sub, scratch)
+        metrics[MT_STEPS] = k + 1
+        finite = True
+        for i in range(x.shape[0]):
+            if not np.isfinite(x[i]):
+                finite = False
+        if not finite or abs(x[X_ALPHA]) > 3.0:
+            metrics[MT_STABLE] = 0.0
+            break
+    if stroke_pending >= 0:
+        strokes[stroke_pending] = np.nan
+    metrics[MT_NX] = 0.0
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything one simulated run needs."""
+
+    strategy: str = "pressure_limitation"
+    profile: TorqueProfile | None = None
+    rig: RigParameters = field(default_factory=RigParameters)
+    positioner: PositionerParameters = field(default_factory=PositionerParameters)
+    controller: ControllerSettings = field(default_factory=ControllerSettings)
+    sequence: Sequence[Step] = field(default_factory=default_sequence)
+    options: SimOptions = field(default_factory=SimOptions)
+    check_reach: bool = True
+
+
+@dataclass
+class SimResult:
+    spec: RunSpec
+    metrics: RunMetrics
+    trace: dict[str, np.ndarray] | None
+    simulated_s: float
+    wall_s: float
+    sequence: ExpandedSequence
+
+
+@dataclass
+class _Prepared:
+    spec: RunSpec
+    rec: np.void
+    prof: tuple[np.ndarray, np.ndarray, np.ndarray]
+    seq: ExpandedSequence
+    seg: tuple[np.ndarray, ...]
+    n_ctrl: int
+    max_torque_nm: float
+
+
+def prepare(spec: RunSpec) -> _Prepared:
+    from .profiles import builtin_profile
+
+    profile = spec.profile or builtin_profile("paper-nominal")
+    if spec.check_reach:
+        check_reach(profile, spec.rig)
+    rec = build_record(strategy=spec.strategy, rig=spec.rig, positioner=spec.positioner,
+                       controller=spec.controller, profile=profile, options=spec.options)
+    seq = expand(list(spec.sequence), profile.run_deg)
+    half = 0.5 * profile.run_deg
+    seg = (
+        seq.kind.astype(np.int64), seq.t0_s, seq.t1_s,
+        (seq.phi0_deg - half) * DEG, (seq.phi1_deg - half) * DEG,
+        seq.dir.astype(np.float64), seq.next_dir.astype(np.float64),
+    )
+    n_ctrl = math.ceil(seq.duration_s / rec["Tc"] - 1e-9)
+    return _Prepared(spec, rec, profile_arrays(profile), seq, seg, n_ctrl, profile.max_torque_nm)
+
+
+def _run(prep: _Prepared, record: bool) -> SimResult:
+    from .sequence import HOLD as _H  # noqa: F401  (keeps HOLD a compile-time constant)
+
+    metrics = np.zeros(NMT)
+    metrics[MT_MMAX] = prep.max_torque_nm
+    metrics[MT_STABLE] = 1.0
+    strokes = np.full(prep.seq.n, np.nan)
+    trace = np.full((prep.n_ctrl if record else 1, NTR), np.nan)
+    x = np.zeros(16)
+    d = new_discrete()
+    rng = new_rng(prep.spec.options.seed)
+    t0 = time.perf_counter()
+    run_sequence(prep.rec, *prep.prof, *prep.seg, prep.n_ctrl, rng, trace, record, metrics,
+                 strokes, x, d)
+    wall = time.perf_counter() - t0
+    steps = int(metrics[MT_STEPS])
+    tr = None
+    if record:
+        tr = {name: trace[:steps, i].copy() for i, name in enumerate(TRACE_CHANNELS)}
+    rm = metrics_from_arrays(metrics, strokes, prep.seq)
+    return SimResult(prep.spec, rm, tr, steps * float(prep.rec["Tc"]), wall, prep.seq)
+
+
+def simulate(spec: RunSpec | None = None, *, record: bool = True) -> SimResult:
+    """One simulated run; ``record`` keeps the full trace at the control rate."""
+    return _run(prepare(spec or RunSpec()), record)
+
+
+def simulate_batch(
+    specs: Sequence[RunSpec],
+    *,
+    record: bool = False,
+    workers: int | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> list[SimResult]:
+    """N runs in one call (leading axis = ``specs``); results in order, identical to N single
+    :func:`simulate` calls with the same specs. ``progress(n_done)`` is called as runs end."""
+    preps = [prepare(s) for s in specs]
+    n_workers = workers or min(len(preps), os.cpu_count() or 1) or 1
+    if n_workers <= 1 or len(preps) <= 1:
+        out = []
+        for i, pr in enumerate(preps):
+            out.append(_run(pr, record))
+            if progress:
+                progress(i + 1)
+        return out
+    results: list[SimResult | None] = [None] * len(preps)
+    done = 0
+    with ThreadPoolExecutor(max_workers=n_workers) as pool:
+        futures = {pool.submit(_run, pr, record): i for i, pr in enumerate(preps)}
+        from concurrent.futures import as_completed
+
+        for fut in as_completed(futures):
+            results[futures[fut]] = fut.result()
+            done += 1
+            if progress:
+                progress(done)
+    return [r for r in results if r is not None]
+
+
+def warm_up() -> None:
+    """Compile (or load from cache) the loop with a very short run."""
+    from .sequence import Hold
+
+    simulate(RunSpec(sequence=[Hold(duration_s=0.01)]), record=True)
+    simulate(RunSpec(strategy="flow_control", sequence=[Hold(duration_s=0.01)]), record=True)
+
+
+__all__ = [
+    "HOLD", "RAMP", "TRACE_CHANNELS", "TRACE_UNITS", "RunSpec", "SimOptions", "SimResult",
+    "prepare", "simulate", "simulate_batch", "warm_up",
+]
+_ = (D_PCAP, D_PANN, X_PCAP, X_PANN, U_I, new_controller_state, new_outputs)
