@@ -91,6 +91,8 @@ from .state import (
 from .units import P_ATM_PA
 
 W_EPS = 1e-5  # rad/s: below this a slipping shaft is tested for sticking (sec. 8.3)
+W_FINE = 10.0  # x the Stribeck speed: below it a slipping shaft is integrated finer
+N_FINE = 32
 P_PN_MIN_ABS = 0.1e5
 G = 9.81
 
@@ -381,6 +383,7 @@ def plant_advance(x, d, p, u, n_steps, scratch) -> None:
     flow_control = p.strategy > 0.5
     safe = u[U_SAFE] > 0.5
     rigid_c = p.rigid_c > 0.5
+    smooth = p.smooth_friction > 0.5
     k1 = scratch[0]
     k2 = scratch[1]
     k3 = scratch[2]
@@ -399,26 +402,39 @@ def plant_advance(x, d, p, u, n_steps, scratch) -> None:
             d[D_POS_I] = integ
         d[D_POS_CNT] += 1.0
         _distributor(x, d, p, u, h, aux)
-        derivatives(x, p, u, d, k1, aux)
-        if _stick_update(x, d, aux, rigid_c):
+        # Near zero speed the Stribeck slope makes a slipping shaft locally unstable at
+        # ~1e5 1/s (break-away, sec. 8.3): resolve that transient with finer RK4 steps so the
+        # result does not depend on h; elsewhere one step of h.
+        n_fine = 1
+        if not smooth:
+            slow = W_FINE * p.w_st
+            if d[D_STUCK_R] < 0.5 and abs(x[X_WR]) < slow:
+                n_fine = N_FINE
+            if not rigid_c and d[D_STUCK_P] < 0.5 and abs(x[X_WP]) < slow:
+                n_fine = N_FINE
+        hf = h / n_fine
+        for _f in range(n_fine):
             derivatives(x, p, u, d, k1, aux)
-        d[D_PREVW_R] = x[X_WR]
-        d[D_PREVW_P] = x[X_WP]
-        for i in range(NX):
-            xt[i] = x[i] + 0.5 * h * k1[i]
-        derivatives(xt, p, u, d, k2, aux)
-        for i in range(NX):
-            xt[i] = x[i] + 0.5 * h * k2[i]
-        derivatives(xt, p, u, d, k3, aux)
-        for i in range(NX):
-            xt[i] = x[i] + h * k3[i]
-        derivatives(xt, p, u, d, k4, aux)
-        for i in range(NX):
-            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-        if rigid_c:
-            x[X_TH] = x[X_ALPHA]
-            x[X_WP] = x[X_WR]
-        _clamp(x, p, flow_control, safe, aux)
+            # the validation variant's smooth friction never sticks
+            if not smooth and _stick_update(x, d, aux, rigid_c):
+                derivatives(x, p, u, d, k1, aux)
+            d[D_PREVW_R] = x[X_WR]
+            d[D_PREVW_P] = x[X_WP]
+            for i in range(NX):
+                xt[i] = x[i] + 0.5 * hf * k1[i]
+            derivatives(xt, p, u, d, k2, aux)
+            for i in range(NX):
+                xt[i] = x[i] + 0.5 * hf * k2[i]
+            derivatives(xt, p, u, d, k3, aux)
+            for i in range(NX):
+                xt[i] = x[i] + hf * k3[i]
+            derivatives(xt, p, u, d, k4, aux)
+            for i in range(NX):
+                x[i] += hf / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            if rigid_c:
+                x[X_TH] = x[X_ALPHA]
+                x[X_WP] = x[X_WR]
+            _clamp(x, p, flow_control, safe, aux)
     # publish the loads of the last evaluation (measurement and diagnostics)
     derivatives(x, p, u, d, k1, aux)
     d[D_TA_R] = aux[A_TA_R]

@@ -145,9 +145,8 @@ def expand(steps: list[Step], run_deg: float) -> ExpandedSequence:
     kinds, t0s, t1s, p0s, p1s = [], [], [], [], []
     t, phi = 0.0, 0.0
     for kind, dur, target in prims:
-        if kind == RAMP:
-            if abs(target - phi) < 1e-12:
-                continue
+        if kind == RAMP and abs(target - phi) < 1e-12:
+            continue
         kinds.append(kind)
         t0s.append(t)
         t1s.append(t + dur)

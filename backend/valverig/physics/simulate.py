@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from .controllers.base import controller_init, controller_step, new_controller_state, new_outputs
+from .controllers.base import controller_init, controller_step
 from .controllers.common import O_DIST, O_I, O_MFEED, O_MREF, O_PREF, O_PSTAR
 from .kinematics import transmission
 from .metrics import (
@@ -38,7 +38,7 @@ from .metrics import (
     metrics_from_arrays,
 )
 from .parameters import ControllerSettings, PositionerParameters, RigParameters
-from .plant import derivatives, new_discrete, new_scratch, plant_advance
+from .plant import derivatives, new_discrete, plant_advance
 from .profiles import TorqueProfile, check_reach
 from .record import SimOptions, build_record, profile_arrays
 from .sensors import new_rng, sample
@@ -95,7 +95,7 @@ def initial_state(x, d, p, prof_a, prof_o, prof_c) -> float:
         x[i] = 0.0
     for i in range(d.shape[0]):
         d[i] = 0.0
-    m0 = prof_o[0] if prof_a[0] >= p.alpha_c else prof_o[0]
+    m0 = prof_o[0]
     ac = p.alpha_c
     alpha = ac if p.rigid_c > 0.5 else ac - m0 / p.k_c
     x[X_ALPHA] = alpha
@@ -296,8 +296,6 @@ def prepare(spec: RunSpec) -> _Prepared:
 
 
 def _run(prep: _Prepared, record: bool) -> SimResult:
-    from .sequence import HOLD as _H  # noqa: F401  (keeps HOLD a compile-time constant)
-
     metrics = np.zeros(NMT)
     metrics[MT_MMAX] = prep.max_torque_nm
     metrics[MT_STABLE] = 1.0
@@ -367,4 +365,3 @@ __all__ = [
     "HOLD", "RAMP", "TRACE_CHANNELS", "TRACE_UNITS", "RunSpec", "SimOptions", "SimResult",
     "prepare", "simulate", "simulate_batch", "warm_up",
 ]
-_ = (D_PCAP, D_PANN, X_PCAP, X_PANN, U_I, new_controller_state, new_outputs)

@@ -12,7 +12,8 @@ NX = 16
 # discrete plant state d: stick flags, distributor, positioner PI, last evaluated loads
 D_STUCK_R, D_STUCK_P, D_DIST, D_DIST_TGT, D_DIST_T, D_SAFE = 0, 1, 2, 3, 4, 5
 D_POS_I, D_POS_U, D_POS_CNT, D_PREVW_R, D_PREVW_P = 6, 7, 8, 9, 10
-D_TA_R, D_TS_R, D_TA_P, D_TS_P, D_MC, D_PCAP, D_PANN, D_FHYD, D_QD = 11, 12, 13, 14, 15, 16, 17, 18, 19
+D_TA_R, D_TS_R, D_TA_P, D_TS_P, D_MC = 11, 12, 13, 14, 15
+D_PCAP, D_PANN, D_FHYD, D_QD = 16, 17, 18, 19
 D_ONSTOP = 20
 ND = 24
 

@@ -21,8 +21,19 @@ from numba import njit
 from ..cylinder import P_CAV_PA, volumes
 from ..kinematics import transmission
 from ..state import M_ALPHA, M_PANN, M_PCAP, M_PS
-from .common import C_DIR, C_FDES, C_INT, C_LASTI, C_PEND, C_SEGREV, O_FDES, O_I, O_MFEED, O_MREF
-from .common import mref_at
+from .common import (
+    C_DIR,
+    C_FDES,
+    C_INT,
+    C_LASTI,
+    C_PEND,
+    C_SEGREV,
+    O_FDES,
+    O_I,
+    O_MFEED,
+    O_MREF,
+    mref_at,
+)
 
 P_CAV_MARGIN = 0.5e5
 

@@ -1,0 +1,41 @@
+"""`make bench`: run every benchmark in bench/ and print one table of figures.
+
+Each script writes bench/results/NAME.json; this collects them into bench/results/ALL.md.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).parent
+SCRIPTS = ["bench_simulation.py", "bench_robustness.py", "validation.py", "bench_api.py"]
+
+
+def main() -> int:
+    failed = []
+    for s in SCRIPTS:
+        if not (HERE / s).exists():
+            continue
+        print(f"== {s}", flush=True)
+        rc = subprocess.call([sys.executable, str(HERE / s)], cwd=HERE)
+        if rc != 0:
+            failed.append(s)
+    lines = ["| figure | value | goal | met |", "| --- | --- | --- | --- |"]
+    machine = ""
+    for f in sorted((HERE / "results").glob("*.json")):
+        data = json.loads(f.read_text())
+        machine = data.get("machine", machine)
+        for r in data.get("rows", []):
+            lines.append(f"| {r['figure']} | {r['value']} | {r['goal']} | "
+                         f"{'yes' if r['met'] else 'NO'} |")
+    table = "\n".join(lines) + f"\n\nMachine: {machine}\n"
+    (HERE / "results" / "ALL.md").write_text(table)
+    print(table)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
