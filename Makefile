@@ -30,4 +30,5 @@ bench: install
 	$(BIN)/python bench/run_all.py
 
 clean:
+	find backend -name "*.nbi" -delete -o -name "*.nbc" -delete
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -11,7 +11,6 @@ import sys
 import time
 
 from _common import peak_rss_mb, write
-
 from valverig.physics.robustness import run_study, total_runs
 from valverig.physics.simulate import warm_up
 

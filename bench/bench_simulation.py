@@ -10,7 +10,6 @@ import statistics
 import time
 
 from _common import peak_rss_mb, write
-
 from valverig.physics import RunSpec, simulate
 from valverig.physics.simulate import warm_up
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 import time
 
 from _common import write
-
 from valverig.physics.validation import radau_validation
 
 

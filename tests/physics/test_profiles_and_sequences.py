@@ -122,3 +122,11 @@ def test_sequence_validation_names_the_field():
     steps = parse_sequence([{"type": "hold", "duration_s": 1},
                             {"type": "ramp", "target_deg": 45, "speed_deg_s": 5}])
     assert expand(steps, 90).duration_s == pytest.approx(10.0)
+
+
+def test_csv_with_old_mac_line_ends_parses():
+    # regression: a lone CR made the csv module raise instead of a ProfileError
+    text = "angle_deg,opening_torque_nm,closing_torque_nm\r0,1,2\r90,3,4\r"
+    assert parse_profile_csv(text, "mac").opening.torque_nm.tolist() == [1.0, 3.0]
+    with pytest.raises(ProfileError):
+        parse_profile_csv('angle_deg,opening_torque_nm,closing_torque_nm\n"0,1\n', "q")

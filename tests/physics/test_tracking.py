@@ -20,7 +20,7 @@ def test_strategy_a_tracks_paper_nominal_within_5_percent(nominal_a):
     m = nominal_a.metrics
     assert m.stable
     assert m.torque_rms_error_pct < 5.0
-    assert 2.0 < m.torque_rms_error_pct  # A is the less accurate strategy (about 3.1 %)
+    assert m.torque_rms_error_pct > 2.0  # A is the less accurate strategy (about 3.1 %)
 
 
 def test_both_strategies_stay_off_the_travel_stops_during_the_ramps(nominal_a, nominal_b):

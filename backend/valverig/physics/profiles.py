@@ -273,8 +273,13 @@ def parse_profile_csv(
         raise ProfileError([Issue(("decimal",), "a decimal comma needs delimiter ';' or a tab")])
     if text.startswith("\ufeff"):
         text = text[1:]
+    # old Mac line ends (a lone CR) would stop the csv module mid-file
+    text = text.replace("\r\n", "\n").replace("\r", "\n")
     issues: list[Issue] = []
-    rows = list(csv.reader(io.StringIO(text), delimiter=delimiter))
+    try:
+        rows = list(csv.reader(io.StringIO(text), delimiter=delimiter))
+    except csv.Error as err:
+        raise ProfileError([Issue((), f"not readable as CSV: {err}", line=1)]) from err
     numbered = [(i + 1, r) for i, r in enumerate(rows) if any(c.strip() for c in r)]
     if not numbered:
         raise ProfileError([Issue((), "the CSV is empty", line=1)])

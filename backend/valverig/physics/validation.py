@@ -152,7 +152,7 @@ def radau_validation(t_start_s: float = 1.0, t_end_s: float = 6.0) -> Validation
     tracks = [_Track(prep, radau=False), _Track(prep, radau=True)]
     Tc = float(p["Tc"])
     t1s = prep.seg[2]
-    n_ctrl = int(round(t_end_s / Tc))
+    n_ctrl = round(t_end_s / Tc)
     rows = []
     seg = 0
     for k in range(n_ctrl):

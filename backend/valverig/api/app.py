@@ -1,0 +1,58 @@
+"""The FastAPI application: ``create_app(settings)``.
+
+The API is mounted at /api/v1 (OpenAPI at /docs); / is left free for the frontend.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
+
+from valverig.config import Settings, get_settings
+from valverig.db.session import make_engine, make_sessionmaker
+from valverig.version import SOFTWARE_VERSION
+
+from . import errors
+from .middleware import BodySizeLimitMiddleware
+from .routes import devices, health, jobs, profiles, rigs, runs
+
+API_PREFIX = "/api/v1"
+log = logging.getLogger("valverig.api")
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The service for ``settings`` (default: the process's). The database must already be
+    migrated (``valverig db upgrade``; ``valverig serve`` does it)."""
+    settings = settings or get_settings()
+    engine = make_engine(settings.database_url)
+
+    @asynccontextmanager
+    async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
+        yield
+        engine.dispose()
+
+    app = FastAPI(
+        title="valverig",
+        version=SOFTWARE_VERSION,
+        summary="Supervisory service of a hydraulic HIL test rig for quarter-turn valve "
+                "actuators",
+        description="Units are in every field name. Times are UTC, ISO 8601 with an offset. "
+                    "Errors answer `{detail: [{loc, msg, type}]}`.",
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.state.engine = engine
+    app.state.sessionmaker = make_sessionmaker(engine)
+    errors.install(app)
+    for module in (health, profiles, devices, jobs, rigs, runs):
+        app.include_router(module.router, prefix=API_PREFIX)
+    if settings.cors_origins:
+        app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
+                           allow_methods=["*"], allow_headers=["*"], expose_headers=["ETag"])
+    # outermost, so an oversized body is refused before anything reads it
+    app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
+    return app

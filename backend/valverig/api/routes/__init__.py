@@ -1,0 +1,1 @@
+"""Routers, one module per resource; thin: validate, call a service, shape the answer."""

@@ -1,0 +1,63 @@
+"""/devices: devices under test."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Response, status
+
+from valverig.api.deps import IfMatchDep, SessionDep, etag
+from valverig.api.routing import StrictJSONRoute
+from valverig.api.schemas.common import Page, RetireRequest
+from valverig.api.schemas.devices import DeviceCreate, DevicePublic, DeviceUpdate
+from valverig.db import devices as svc
+
+router = APIRouter(prefix="/devices", tags=["devices"], route_class=StrictJSONRoute)
+
+
+def _fields(body: DeviceCreate) -> dict:
+    return body.model_dump(exclude={"simulation"})
+
+
+@router.get("", response_model=Page[DevicePublic])
+def list_devices(session: SessionDep, include_retired: bool = False,
+                 limit: Annotated[int, Query(ge=1, le=500)] = 50,
+                 offset: Annotated[int, Query(ge=0)] = 0) -> Page[DevicePublic]:
+    rows, total = svc.list_(session, include_retired=include_retired, limit=limit,
+                            offset=offset)
+    return Page(items=[DevicePublic.model_validate(r) for r in rows], total=total, limit=limit,
+                offset=offset)
+
+
+@router.post("", status_code=status.HTTP_201_CREATED, response_model=DevicePublic)
+def create_device(body: DeviceCreate, session: SessionDep, response: Response) -> DevicePublic:
+    """409 when the serial exists."""
+    row = svc.create(session, simulation=body.simulation, **_fields(body))
+    response.headers["ETag"] = etag(row.revision)
+    response.headers["Location"] = f"/api/v1/devices/{row.id}"
+    return DevicePublic.model_validate(row)
+
+
+@router.get("/{device_id}", response_model=DevicePublic)
+def get_device(device_id: int, session: SessionDep, response: Response) -> DevicePublic:
+    row = svc.get(session, device_id)
+    response.headers["ETag"] = etag(row.revision)
+    return DevicePublic.model_validate(row)
+
+
+@router.put("/{device_id}", response_model=DevicePublic)
+def replace_device(device_id: int, body: DeviceUpdate, session: SessionDep,
+                   if_match: IfMatchDep, response: Response) -> DevicePublic:
+    """Replace the fields (archived runs keep their snapshot); ``If-Match`` a revision."""
+    row = svc.replace(session, device_id, if_match=if_match, simulation=body.simulation,
+                      **_fields(body))
+    response.headers["ETag"] = etag(row.revision)
+    return DevicePublic.model_validate(row)
+
+
+@router.post("/{device_id}/retire", response_model=DevicePublic)
+def retire_device(device_id: int, session: SessionDep,
+                  body: RetireRequest | None = None) -> DevicePublic:
+    """Hide from lists (``retired: false`` restores); nothing is deleted."""
+    return DevicePublic.model_validate(
+        svc.set_retired(session, device_id, (body or RetireRequest()).retired))

@@ -1,0 +1,86 @@
+"""/jobs: test jobs, and queueing a run of one."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Response, status
+from sqlalchemy.orm import Session
+
+from valverig.api.deps import IfMatchDep, SessionDep, SettingsDep, etag
+from valverig.api.routes.runs import run_public
+from valverig.api.routing import StrictJSONRoute
+from valverig.api.schemas.common import Page, RetireRequest
+from valverig.api.schemas.jobs import JobCreate, JobPublic, JobUpdate
+from valverig.api.schemas.runs import RunCreate, RunPublic
+from valverig.criteria import Criteria
+from valverig.db import jobs as svc
+from valverig.db import runs as runs_svc
+from valverig.db.models import Job
+
+router = APIRouter(prefix="/jobs", tags=["jobs"], route_class=StrictJSONRoute)
+
+
+def job_public(session: Session, row: Job) -> JobPublic:
+    criteria = Criteria.model_validate(row.criteria)
+    return JobPublic.model_validate({
+        **{k: getattr(row, k) for k in (
+            "id", "name", "description", "profile_id", "device_id", "strategy", "sequence",
+            "criteria", "controller_overrides", "revision", "retired", "created_at",
+            "updated_at")},
+        "sequence_duration_s": svc.sequence_duration_s(row.sequence,
+                                                       svc.profile_run_deg(session, row)),
+        "criteria_text": [str(c) for c in criteria.items()],
+    })
+
+
+@router.get("", response_model=Page[JobPublic])
+def list_jobs(session: SessionDep, include_retired: bool = False,
+              limit: Annotated[int, Query(ge=1, le=500)] = 50,
+              offset: Annotated[int, Query(ge=0)] = 0) -> Page[JobPublic]:
+    rows, total = svc.list_(session, include_retired=include_retired, limit=limit,
+                            offset=offset)
+    return Page(items=[job_public(session, r) for r in rows], total=total, limit=limit,
+                offset=offset)
+
+
+@router.post("", status_code=status.HTTP_201_CREATED, response_model=JobPublic)
+def create_job(body: JobCreate, session: SessionDep, response: Response) -> JobPublic:
+    row = svc.create(session, **dict(body))
+    response.headers["ETag"] = etag(row.revision)
+    response.headers["Location"] = f"/api/v1/jobs/{row.id}"
+    return job_public(session, row)
+
+
+@router.get("/{job_id}", response_model=JobPublic)
+def get_job(job_id: int, session: SessionDep, response: Response) -> JobPublic:
+    row = svc.get(session, job_id)
+    response.headers["ETag"] = etag(row.revision)
+    return job_public(session, row)
+
+
+@router.put("/{job_id}", response_model=JobPublic)
+def replace_job(job_id: int, body: JobUpdate, session: SessionDep, if_match: IfMatchDep,
+                response: Response) -> JobPublic:
+    """Replace the job's fields; runs already queued keep their snapshot."""
+    row = svc.replace(session, job_id, if_match=if_match, **dict(body))
+    response.headers["ETag"] = etag(row.revision)
+    return job_public(session, row)
+
+
+@router.post("/{job_id}/retire", response_model=JobPublic)
+def retire_job(job_id: int, session: SessionDep,
+               body: RetireRequest | None = None) -> JobPublic:
+    """Hide from lists (``retired: false`` restores); nothing is deleted."""
+    return job_public(session, svc.set_retired(session, job_id, (body or RetireRequest()).retired))
+
+
+@router.post("/{job_id}/runs", status_code=status.HTTP_202_ACCEPTED, response_model=RunPublic)
+def queue_run(job_id: int, session: SessionDep, settings: SettingsDep, response: Response,
+              body: RunCreate | None = None) -> RunPublic:
+    """Queue a run with its snapshot (202). Without ``rig``: the only registered rig, else 422
+    naming the choices; 422 with the pressure needed when the rig cannot reach the profile."""
+    run = runs_svc.queue(session, job_id=job_id, rig_name=(body or RunCreate()).rig,
+                         control_rate_hz=settings.control_rate_hz)
+    response.headers["Location"] = f"/api/v1/runs/{run.id}"
+    return run_public(run)

@@ -1,0 +1,106 @@
+"""/runs: the archive, one run, cancellation."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Annotated, get_args
+
+from fastapi import APIRouter, Query
+from pydantic import AfterValidator, BeforeValidator
+
+from valverig.api.deps import SessionDep
+from valverig.api.routing import StrictJSONRoute
+from valverig.api.schemas.common import Page
+from valverig.api.schemas.runs import RunPublic, RunStatus, RunSummary, Verdict
+from valverig.db import runs as svc
+from valverig.db.errors import InvalidError
+from valverig.db.models import Run
+from valverig.physics.errors import Issue
+
+router = APIRouter(prefix="/runs", tags=["runs"], route_class=StrictJSONRoute)
+
+_FIELDS = ("id", "job_id", "profile_id", "device_id", "status", "verdict", "strategy",
+           "cancel_requested", "queued_at", "started_at", "finished_at", "operator",
+           "software_version", "expected_duration_s", "metrics", "criteria_results",
+           "abort_reason", "loop_timing")
+
+
+def _summary_dict(row: Run) -> dict:
+    return {**{k: getattr(row, k) for k in _FIELDS}, "rig": row.rig.name}
+
+
+def run_summary(row: Run) -> RunSummary:
+    return RunSummary.model_validate(_summary_dict(row))
+
+
+def run_public(row: Run) -> RunPublic:
+    return RunPublic.model_validate({**_summary_dict(row), "snapshot": row.snapshot})
+
+
+def _plus_kept(v: object) -> object:
+    # an unencoded "+00:00" arrives as " 00:00" (a query string's "+" is a space)
+    if isinstance(v, str) and " " in v.strip():
+        return v.strip().replace(" ", "+")
+    return v
+
+
+def _aware(v: datetime) -> datetime:
+    if v.tzinfo is None:
+        raise ValueError("give the time with an offset, e.g. 2025-01-31T08:00:00+01:00 or ...Z")
+    return v.astimezone(UTC)
+
+
+Instant = Annotated[datetime, BeforeValidator(_plus_kept), AfterValidator(_aware)]
+
+
+def _split(values: list[str] | None, name: str, allowed: object) -> list[str] | None:
+    if not values:
+        return None
+    choices = get_args(allowed)
+    out = [v.strip() for item in values for v in item.split(",") if v.strip()]
+    for v in out:
+        if v not in choices:
+            raise InvalidError([Issue((name,), f"{v!r} is not one of " + ", ".join(choices))],
+                               where="query", type="literal_error")
+    return out
+
+
+@router.get("", response_model=Page[RunSummary])
+def list_runs(
+    session: SessionDep,
+    status: Annotated[list[str] | None, Query(description="queued, running, finished, "
+                      "aborted, cancelled; repeatable or comma-separated")] = None,
+    verdict: Annotated[list[str] | None, Query(description="pass, marginal, fail; repeatable "
+                       "or comma-separated")] = None,
+    device: Annotated[int | None, Query(description="device id")] = None,
+    profile: Annotated[int | None, Query(description="profile version id")] = None,
+    profile_name: Annotated[str | None, Query(description="all versions of a profile")] = None,
+    job: Annotated[int | None, Query(description="job id")] = None,
+    rig: Annotated[str | None, Query(description="rig name")] = None,
+    since: Annotated[Instant | None, Query(description="queued at or after (ISO 8601)")] = None,
+    until: Annotated[Instant | None, Query(description="queued before (ISO 8601)")] = None,
+    sort: Annotated[str, Query(description="comma-separated fields of id, queued_at, "
+                               "started_at, finished_at, status, verdict; - for descending",
+                               max_length=200)] = svc.DEFAULT_SORT,
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> Page[RunSummary]:
+    """The archive, without snapshots (GET /runs/{id} has it)."""
+    filters = svc.RunFilter(status=_split(status, "status", RunStatus),
+                            verdict=_split(verdict, "verdict", Verdict), device=device,
+                            profile=profile, profile_name=profile_name, job=job, rig=rig,
+                            since=since, until=until)
+    rows, total = svc.list_(session, filters=filters, sort=sort, limit=limit, offset=offset)
+    return Page(items=[run_summary(r) for r in rows], total=total, limit=limit, offset=offset)
+
+
+@router.get("/{run_id}", response_model=RunPublic)
+def get_run(run_id: int, session: SessionDep) -> RunPublic:
+    return run_public(svc.get(session, run_id))
+
+
+@router.post("/{run_id}/cancel", response_model=RunPublic)
+def cancel_run(run_id: int, session: SessionDep) -> RunPublic:
+    """A queued run becomes cancelled; a running one gets ``cancel_requested`` (its worker
+    stops it safely); 409 for a run that has ended."""
+    return run_public(svc.cancel(session, run_id))

@@ -1,0 +1,54 @@
+"""Device-under-test schemas."""
+
+from __future__ import annotations
+
+from pydantic import Field, model_validator
+
+from valverig.physics.parameters import PositionerParameters
+
+from .common import PublicModel, StrictModel, UtcDatetime
+
+
+class DeviceCreate(StrictModel):
+    serial: str = Field(min_length=1, max_length=100)
+    model: str = Field(min_length=1, max_length=200)
+    manufacturer: str = Field(min_length=1, max_length=200)
+    actuator_type: str = Field(min_length=1, max_length=64,
+                               description="e.g. scotch_yoke, rack_and_pinion, electric")
+    description: str = Field("", max_length=2000)
+    rated_torque_nm: float = Field(gt=0.0, le=1e6)
+    max_allowable_torque_nm: float = Field(gt=0.0, le=1e6)
+    supply_pressure_bar: float = Field(gt=0.0, le=1000.0)
+    simulation: PositionerParameters | None = Field(
+        None, description="positioner model parameters for simulated rigs (defaults fill gaps)"
+    )
+
+    @model_validator(mode="after")
+    def _check_torques(self) -> DeviceCreate:
+        if self.max_allowable_torque_nm < self.rated_torque_nm:
+            raise ValueError(
+                f"max_allowable_torque_nm ({self.max_allowable_torque_nm:g}) must not be below "
+                f"rated_torque_nm ({self.rated_torque_nm:g})"
+            )
+        return self
+
+
+class DeviceUpdate(DeviceCreate):
+    """PUT replaces the device's fields."""
+
+
+class DevicePublic(PublicModel):
+    id: int
+    serial: str
+    model: str
+    manufacturer: str
+    actuator_type: str
+    description: str
+    rated_torque_nm: float
+    max_allowable_torque_nm: float
+    supply_pressure_bar: float
+    simulation: dict | None
+    revision: int
+    retired: bool
+    created_at: UtcDatetime
+    updated_at: UtcDatetime

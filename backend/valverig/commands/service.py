@@ -1,0 +1,88 @@
+"""``valverig serve`` and ``valverig db upgrade``."""
+
+from __future__ import annotations
+
+import logging
+
+import typer
+
+from valverig.config import Settings, get_settings, is_loopback
+
+log = logging.getLogger("valverig.serve")
+
+db_app = typer.Typer(help="Database administration.", no_args_is_help=True)
+
+
+def _setup_logging() -> None:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: "
+                        "%(message)s")
+    logging.getLogger("alembic.runtime.plugins").setLevel(logging.WARNING)
+
+
+def _redacted(url: str) -> str:
+    from sqlalchemy.engine import make_url
+
+    return make_url(url).render_as_string(hide_password=True)
+
+
+def prepare_database(settings: Settings, *, seed: bool) -> str:
+    """Upgrade the schema (refusing a newer one) and optionally seed demo data; return the
+    current revision. Raises typer.Exit(1) with a message on a schema it cannot use."""
+    from valverig.db import migrate
+    from valverig.db.session import make_engine, make_sessionmaker, transaction
+
+    engine = make_engine(settings.database_url)
+    try:
+        revision = migrate.upgrade(engine)
+        if seed:
+            from valverig.demo import seed as seed_demo
+
+            with transaction(make_sessionmaker(engine)) as session:
+                seed_demo(session)
+        return revision
+    except migrate.SchemaError as err:
+        typer.echo(f"valverig: {err}", err=True)
+        raise typer.Exit(1) from err
+    finally:
+        engine.dispose()
+
+
+@db_app.command("upgrade")
+def db_upgrade() -> None:
+    """Apply the Alembic migrations up to head (refuses a schema newer than this code)."""
+    _setup_logging()
+    settings = get_settings()
+    revision = prepare_database(settings, seed=False)
+    typer.echo(f"database {_redacted(settings.database_url)} is at schema revision {revision}")
+
+
+def serve(
+    host: str = typer.Option("127.0.0.1", help="address to bind"),
+    port: int = typer.Option(8000, min=1, max=65535, help="TCP port"),
+    no_worker: bool = typer.Option(False, "--no-worker",
+                                   help="do not start the embedded workers"),
+) -> None:
+    """Upgrade the database, seed demo data into an empty one, and serve the API."""
+    _setup_logging()
+    settings = get_settings()
+    if not is_loopback(host) and not settings.secret_key:
+        typer.echo("valverig: VALVERIG_SECRET_KEY must be set to serve on a non-loopback "
+                   f"address ({host})", err=True)
+        raise typer.Exit(2)
+    revision = prepare_database(settings, seed=True)
+    log.info("database %s at schema revision %s", _redacted(settings.database_url), revision)
+    if no_worker:
+        log.info("--no-worker: no embedded worker is started")
+    else:
+        # the control worker and the compute worker come with a later issue
+        log.info("no embedded worker yet: runs stay queued until a worker for their rig runs")
+    import uvicorn
+
+    from valverig.api.app import create_app
+
+    uvicorn.run(create_app(settings), host=host, port=port, log_level="info")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("serve")(serve)
+    app.add_typer(db_app, name="db")

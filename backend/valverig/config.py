@@ -1,0 +1,90 @@
+"""Process settings: every ``VALVERIG_*`` environment variable, read once by one class.
+
+Nothing else in the code reads ``os.environ``; a process builds :class:`Settings` once
+(:func:`get_settings`) and hands it down (``create_app(settings)``, the CLI commands).
+"""
+
+from __future__ import annotations
+
+import ipaddress
+from functools import lru_cache
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+DEFAULT_DATABASE_URL = "sqlite:///./var/valverig.db"
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="VALVERIG_", extra="ignore", frozen=True)
+
+    database_url: str = Field(
+        DEFAULT_DATABASE_URL,
+        description="SQLAlchemy URL: SQLite for one machine, postgresql+psycopg://... for a lab",
+    )
+    secret_key: str | None = Field(
+        None, description="signs sessions and tokens; required for a non-loopback bind"
+    )
+    admin_password: str | None = Field(
+        None, description="password of the first admin; else one is generated and printed once"
+    )
+    control_rate_hz: float = Field(
+        500.0, ge=100.0, le=1000.0, description="torque-controller rate, offline and in the worker"
+    )
+    sim_pacing: Literal["realtime", "lockstep"] = Field(
+        "realtime", description="pacing of the embedded simulated worker"
+    )
+    cors_origins: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="comma-separated origins allowed by CORS (none: off)"
+    )
+    dask_scheduler: str | None = Field(
+        None, description="address of a dask scheduler for campaigns; unset: local executor"
+    )
+    max_body_bytes: int = Field(
+        4 * 1024 * 1024, ge=1024, description="largest request body accepted (413 beyond)"
+    )
+
+    @field_validator("cors_origins", mode="before")
+    @classmethod
+    def _split_origins(cls, v: object) -> object:
+        # an env var is a comma-separated list; a JSON list is for people who expect one
+        if isinstance(v, str):
+            v = v.strip()
+            if v.startswith("["):
+                import json
+
+                return json.loads(v)
+            return [o.strip() for o in v.split(",") if o.strip()]
+        return v
+
+    @property
+    def is_sqlite(self) -> bool:
+        return self.database_url.startswith("sqlite")
+
+    def sqlite_path(self) -> Path | None:
+        """The database file of a SQLite URL (None for in-memory or another backend)."""
+        if not self.is_sqlite:
+            return None
+        from sqlalchemy.engine import make_url
+
+        db = make_url(self.database_url).database
+        if not db or db == ":memory:" or db.startswith("file:"):
+            return None
+        return Path(db)
+
+
+def is_loopback(host: str) -> bool:
+    if host in ("localhost", ""):
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    """The settings of this process, read from the environment on first use."""
+    return Settings()

@@ -1,0 +1,286 @@
+"""Pass/fail criteria of a test job and their evaluation against a run's metrics.
+
+Shared by the simulator, the worker and the API; it knows nothing of HTTP or SQL. Each
+criterion is a small validated object with a readable ``__str__``; every one is optional and
+may carry a marginal band inside its limit::
+
+    Criteria(torque_rms_error_pct={"max": 5, "marginal_above": 4})
+    # 3.9 -> pass, 4.5 -> marginal, 5.1 -> fail
+
+The metric names are those of the simulator's JSON: ``torque_rms_error_pct``,
+``torque_peak_error_pct``, ``stroke_times_s`` (a list: the window applies to each entry),
+``final_position_error_deg`` (compared as an absolute value), ``overshoot_deg``,
+``peak_pressure_bar``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from enum import StrEnum
+from typing import Any, ClassVar, TypedDict
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class Outcome(StrEnum):
+    PASS = "pass"
+    MARGINAL = "marginal"
+    FAIL = "fail"
+
+
+_RANK = {Outcome.PASS: 0, Outcome.MARGINAL: 1, Outcome.FAIL: 2}
+
+
+class CriterionResult(TypedDict):
+    name: str
+    limit: Any
+    value: float | None
+    outcome: str
+    description: str
+
+
+class _Criterion(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+def _fmt(x: float) -> str:
+    return f"{x:g}"
+
+
+class UpperLimit(_Criterion):
+    """``value ≤ max`` passes; with ``marginal_above``, ``marginal_above < value ≤ max`` is
+    marginal."""
+
+    metric: ClassVar[str]
+    label: ClassVar[str]
+    unit: ClassVar[str]
+    absolute: ClassVar[bool] = False
+
+    max: float = Field(ge=0.0, description="the limit; above it the criterion fails")
+    marginal_above: float | None = Field(
+        None, ge=0.0, description="values above this (and up to max) are marginal"
+    )
+
+    @model_validator(mode="after")
+    def _check_band(self) -> UpperLimit:
+        if self.marginal_above is not None and self.marginal_above > self.max:
+            raise ValueError(
+                f"marginal_above ({_fmt(self.marginal_above)}) must not exceed max "
+                f"({_fmt(self.max)})"
+            )
+        return self
+
+    def __str__(self) -> str:
+        s = f"{self.label} ≤ {_fmt(self.max)} {self.unit}"
+        if self.marginal_above is not None:
+            s += f" (marginal above {_fmt(self.marginal_above)} {self.unit.split(' ')[0]})"
+        return s
+
+    def limit(self) -> dict[str, float | None]:
+        return {"max": self.max, "marginal_above": self.marginal_above}
+
+    def judge(self, value: float) -> Outcome:
+        v = abs(value) if self.absolute else value
+        if v > self.max:
+            return Outcome.FAIL
+        if self.marginal_above is not None and v > self.marginal_above:
+            return Outcome.MARGINAL
+        return Outcome.PASS
+
+    def evaluate(self, metrics: Mapping[str, Any]) -> list[CriterionResult]:
+        value = _number(metrics.get(self.metric))
+        outcome = Outcome.FAIL if value is None else self.judge(value)
+        return [_result(self.metric, self.limit(), value, outcome, str(self))]
+
+
+class TorqueRmsErrorLimit(UpperLimit):
+    metric = "torque_rms_error_pct"
+    label = "torque RMS error"
+    unit = "% of max"
+
+
+class TorquePeakErrorLimit(UpperLimit):
+    metric = "torque_peak_error_pct"
+    label = "torque peak error"
+    unit = "% of max"
+
+
+class FinalPositionTolerance(UpperLimit):
+    metric = "final_position_error_deg"
+    label = "final position error"
+    unit = "deg"
+    absolute = True
+
+    def __str__(self) -> str:
+        s = f"final position within ±{_fmt(self.max)} deg"
+        if self.marginal_above is not None:
+            s += f" (marginal beyond ±{_fmt(self.marginal_above)} deg)"
+        return s
+
+
+class OvershootLimit(UpperLimit):
+    metric = "overshoot_deg"
+    label = "overshoot"
+    unit = "deg"
+
+
+class PeakPressureLimit(UpperLimit):
+    metric = "peak_pressure_bar"
+    label = "peak pressure"
+    unit = "bar"
+
+
+class StrokeTimeWindow(_Criterion):
+    """Each stroke time in ``[min, max]`` passes; ``marginal_below``/``marginal_above`` mark
+    the edges of the window as marginal."""
+
+    metric: ClassVar[str] = "stroke_times_s"
+
+    min: float | None = Field(None, ge=0.0, description="shortest acceptable stroke [s]")
+    max: float | None = Field(None, gt=0.0, description="longest acceptable stroke [s]")
+    marginal_below: float | None = Field(None, ge=0.0, description="marginal below this [s]")
+    marginal_above: float | None = Field(None, ge=0.0, description="marginal above this [s]")
+
+    @model_validator(mode="after")
+    def _check_window(self) -> StrokeTimeWindow:
+        if self.min is None and self.max is None:
+            raise ValueError("a stroke time window needs min, max or both")
+        if self.min is not None and self.max is not None and self.min > self.max:
+            raise ValueError(f"min ({_fmt(self.min)} s) is above max ({_fmt(self.max)} s)")
+        if self.marginal_below is not None:
+            if self.min is None:
+                raise ValueError("marginal_below needs min")
+            if self.marginal_below < self.min:
+                raise ValueError("marginal_below must not be below min")
+            if self.max is not None and self.marginal_below > self.max:
+                raise ValueError("marginal_below must not exceed max")
+        if self.marginal_above is not None:
+            if self.max is None:
+                raise ValueError("marginal_above needs max")
+            if self.marginal_above > self.max:
+                raise ValueError("marginal_above must not exceed max")
+            if self.min is not None and self.marginal_above < self.min:
+                raise ValueError("marginal_above must not be below min")
+        if (
+            self.marginal_below is not None
+            and self.marginal_above is not None
+            and self.marginal_below > self.marginal_above
+        ):
+            raise ValueError("marginal_below must not exceed marginal_above")
+        return self
+
+    def __str__(self) -> str:
+        if self.min is not None and self.max is not None:
+            s = f"each stroke {_fmt(self.min)}–{_fmt(self.max)} s"
+        elif self.min is not None:
+            s = f"each stroke ≥ {_fmt(self.min)} s"
+        else:
+            assert self.max is not None
+            s = f"each stroke ≤ {_fmt(self.max)} s"
+        bands = []
+        if self.marginal_below is not None:
+            bands.append(f"below {_fmt(self.marginal_below)} s")
+        if self.marginal_above is not None:
+            bands.append(f"above {_fmt(self.marginal_above)} s")
+        if bands:
+            s += " (marginal " + " or ".join(bands) + ")"
+        return s
+
+    def limit(self) -> dict[str, float | None]:
+        return {"min": self.min, "max": self.max, "marginal_below": self.marginal_below,
+                "marginal_above": self.marginal_above}
+
+    def judge(self, value: float) -> Outcome:
+        if (self.min is not None and value < self.min) or (
+            self.max is not None and value > self.max
+        ):
+            return Outcome.FAIL
+        if (self.marginal_below is not None and value < self.marginal_below) or (
+            self.marginal_above is not None and value > self.marginal_above
+        ):
+            return Outcome.MARGINAL
+        return Outcome.PASS
+
+    def evaluate(self, metrics: Mapping[str, Any]) -> list[CriterionResult]:
+        raw = metrics.get(self.metric)
+        times = list(raw) if isinstance(raw, list | tuple) else []
+        if not times:
+            # no stroke measured: the run did not show what the criterion asks for
+            return [_result(self.metric, self.limit(), None, Outcome.FAIL, str(self))]
+        out = []
+        for i, t in enumerate(times):
+            value = _number(t)
+            outcome = Outcome.FAIL if value is None else self.judge(value)
+            out.append(_result(f"{self.metric}[{i}]", self.limit(), value, outcome, str(self)))
+        return out
+
+
+class Criteria(BaseModel):
+    """A job's pass/fail criteria; every criterion is optional."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    torque_rms_error_pct: TorqueRmsErrorLimit | None = Field(
+        None, description="RMS torque tracking error, % of the profile's max torque"
+    )
+    torque_peak_error_pct: TorquePeakErrorLimit | None = Field(
+        None, description="peak torque tracking error, % of the profile's max torque"
+    )
+    stroke_time_s: StrokeTimeWindow | None = Field(
+        None, description="window applied to each entry of the metric stroke_times_s"
+    )
+    final_position_error_deg: FinalPositionTolerance | None = Field(
+        None, description="absolute final position error"
+    )
+    overshoot_deg: OvershootLimit | None = None
+    peak_pressure_bar: PeakPressureLimit | None = None
+
+    def items(self) -> Iterable[UpperLimit | StrokeTimeWindow]:
+        for name in type(self).model_fields:
+            c = getattr(self, name)
+            if c is not None:
+                yield c
+
+    def __bool__(self) -> bool:
+        return any(True for _ in self.items())
+
+    def __str__(self) -> str:
+        return "; ".join(str(c) for c in self.items()) or "no criteria"
+
+
+def _number(v: Any) -> float | None:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _result(name: str, limit: Any, value: float | None, outcome: Outcome,
+            description: str) -> CriterionResult:
+    return {"name": name, "limit": limit, "value": value, "outcome": outcome.value,
+            "description": description}
+
+
+def evaluate(criteria: Criteria | Mapping[str, Any] | None,
+             metrics: Mapping[str, Any]) -> list[CriterionResult]:
+    """One result per criterion (per stroke for the stroke window). A metric that is missing
+    or not finite fails its criterion: a run cannot pass on a number it did not produce."""
+    if criteria is None:
+        return []
+    if not isinstance(criteria, Criteria):
+        criteria = Criteria.model_validate(criteria)
+    out: list[CriterionResult] = []
+    for c in criteria.items():
+        out.extend(c.evaluate(metrics))
+    return out
+
+
+def verdict(results: Iterable[Mapping[str, Any]]) -> str | None:
+    """The worst outcome of the results; None when there are none (no criteria)."""
+    worst: Outcome | None = None
+    for r in results:
+        o = Outcome(r["outcome"])
+        if worst is None or _RANK[o] > _RANK[worst]:
+            worst = o
+    return None if worst is None else worst.value

@@ -1,0 +1,56 @@
+"""Errors of the service layer; the API maps each to one HTTP status.
+
+    ServiceError
+     ├── NotFoundError     the addressed resource does not exist        -> 404
+     ├── ConflictError     duplicate key, stale If-Match, wrong state    -> 409
+     ├── InvalidError      the input is invalid (carries physics Issues) -> 422
+     └── TooLargeError     the input is larger than the service accepts  -> 413
+
+``loc`` paths are relative to the request body (``("sequence", 0, "target_deg")``); the API
+prefixes them with ``"body"``, ``"query"`` or ``"path"``.
+"""
+
+from __future__ import annotations
+
+from valverig.physics.errors import Issue
+
+
+class ServiceError(Exception):
+    status_code = 400
+    type = "error"
+
+    def __init__(self, issues: list[Issue] | str, *, where: str = "body",
+                 type: str | None = None, ctx: dict | None = None):
+        if isinstance(issues, str):
+            issues = [Issue((), issues)]
+        self.issues = issues
+        self.where = where
+        if type is not None:
+            self.type = type
+        self.ctx = ctx
+        super().__init__("; ".join(str(i) for i in issues))
+
+
+class NotFoundError(ServiceError):
+    status_code = 404
+    type = "not_found"
+
+
+class ConflictError(ServiceError):
+    status_code = 409
+    type = "conflict"
+
+
+class InvalidError(ServiceError):
+    status_code = 422
+    type = "value_error"
+
+
+class TooLargeError(ServiceError):
+    status_code = 413
+    type = "too_large"
+
+
+def prefixed(issues: list[Issue], *prefix: str | int) -> list[Issue]:
+    """The issues with ``prefix`` put in front of their loc."""
+    return [Issue((*prefix, *i.loc), i.reason, i.line, i.column) for i in issues]

@@ -1,0 +1,246 @@
+"""SQLAlchemy 2 table models of the system of record.
+
+Times are stored in UTC (:class:`UTCDateTime` makes SQLite, which has no time zones, give
+them back aware). Parameter sets are JSON; curves and traces are binary arrays
+(:mod:`valverig.db.tracecodec`). Nothing a run refers to is deleted: foreign keys are
+``RESTRICT`` and the referenced rows carry a ``retired`` flag instead.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any, ClassVar
+
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    CheckConstraint,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    MetaData,
+    String,
+    Text,
+    UniqueConstraint,
+    false,
+)
+from sqlalchemy.engine import Dialect
+from sqlalchemy.orm import DeclarativeBase, Mapped, deferred, mapped_column, relationship
+from sqlalchemy.types import TypeDecorator
+
+# deterministic constraint names, identical on SQLite and PostgreSQL, so that migrations
+# (and SQLite's batch mode, which recreates tables) can address them
+NAMING_CONVENTION = {
+    "ix": "ix_%(table_name)s_%(column_0_N_name)s",
+    "uq": "uq_%(table_name)s_%(column_0_N_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+RUN_STATUSES = ("queued", "running", "finished", "aborted", "cancelled")
+TERMINAL_STATUSES = ("finished", "aborted", "cancelled")
+VERDICTS = ("pass", "marginal", "fail")
+RIG_STATUSES = ("offline", "idle", "running", "maintenance", "fault")
+STRATEGIES = ("pressure_limitation", "flow_control")
+
+
+def utcnow() -> datetime:
+    return datetime.now(UTC)
+
+
+class UTCDateTime(TypeDecorator[datetime]):
+    """An aware UTC datetime on every backend."""
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            raise ValueError("naive datetimes are not stored: give a time zone")
+        return value.astimezone(UTC)
+
+    def process_result_value(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        if value is None:
+            return None
+        return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
+
+
+def _in(column: str, values: tuple[str, ...]) -> str:
+    return f"{column} IN (" + ", ".join(f"'{v}'" for v in values) + ")"
+
+
+class Base(DeclarativeBase):
+    metadata = MetaData(naming_convention=NAMING_CONVENTION)
+    type_annotation_map: ClassVar[dict[Any, Any]] = {
+        datetime: UTCDateTime(), dict[str, Any]: JSON()
+    }
+
+
+class Profile(Base):
+    """One immutable version of a torque profile; versions of a name count 1, 2, ..."""
+
+    __tablename__ = "profiles"
+    __table_args__ = (
+        UniqueConstraint("name", "version"),
+        CheckConstraint("version >= 1", name="version_positive"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), index=True)
+    version: Mapped[int] = mapped_column(Integer)
+    description: Mapped[str] = mapped_column(Text, default="")
+    valve_type: Mapped[str] = mapped_column(String(64), default="ball")
+    source: Mapped[str] = mapped_column(String(16), default="json")
+    run_deg: Mapped[float] = mapped_column(Float)
+    max_torque_nm: Mapped[float] = mapped_column(Float)
+    six_points_nm: Mapped[dict[str, Any]] = mapped_column(JSON)
+    n_points_opening: Mapped[int] = mapped_column(Integer)
+    n_points_closing: Mapped[int] = mapped_column(Integer)
+    # the curves are binary (tracecodec, float64: exactly what was posted); listed rows
+    # never load them
+    opening_data: Mapped[bytes] = deferred(mapped_column(LargeBinary, nullable=False))
+    closing_data: Mapped[bytes] = deferred(mapped_column(LargeBinary, nullable=False))
+    retired: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Device(Base):
+    """A device under test: actuator and positioner."""
+
+    __tablename__ = "devices"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    serial: Mapped[str] = mapped_column(String(100), unique=True)
+    model: Mapped[str] = mapped_column(String(200))
+    manufacturer: Mapped[str] = mapped_column(String(200))
+    actuator_type: Mapped[str] = mapped_column(String(64))
+    description: Mapped[str] = mapped_column(Text, default="")
+    rated_torque_nm: Mapped[float] = mapped_column(Float)
+    max_allowable_torque_nm: Mapped[float] = mapped_column(Float)
+    supply_pressure_bar: Mapped[float] = mapped_column(Float)
+    simulation: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    revision: Mapped[int] = mapped_column(Integer, default=1)
+    retired: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Job(Base):
+    """A test job: a profile version on a device, strategy, sequence and criteria."""
+
+    __tablename__ = "jobs"
+    __table_args__ = (CheckConstraint(_in("strategy", STRATEGIES), name="strategy"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))
+    description: Mapped[str] = mapped_column(Text, default="")
+    profile_id: Mapped[int] = mapped_column(
+        ForeignKey("profiles.id", ondelete="RESTRICT"), index=True
+    )
+    device_id: Mapped[int] = mapped_column(
+        ForeignKey("devices.id", ondelete="RESTRICT"), index=True
+    )
+    strategy: Mapped[str] = mapped_column(String(32))
+    sequence: Mapped[list[Any]] = mapped_column(JSON)
+    criteria: Mapped[dict[str, Any]] = mapped_column(JSON)
+    controller_overrides: Mapped[dict[str, Any]] = mapped_column(JSON)
+    revision: Mapped[int] = mapped_column(Integer, default=1)
+    retired: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+    profile: Mapped[Profile] = relationship(lazy="raise")
+    device: Mapped[Device] = relationship(lazy="raise")
+
+
+class Rig(Base):
+    """A test rig (RigParameters) and its live state, kept by its worker."""
+
+    __tablename__ = "rigs"
+    __table_args__ = (CheckConstraint(_in("status", RIG_STATUSES), name="status"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(64), unique=True)
+    description: Mapped[str] = mapped_column(Text, default="")
+    simulated: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
+    parameters: Mapped[dict[str, Any]] = mapped_column(JSON)
+    status: Mapped[str] = mapped_column(String(16), default="offline")
+    # the rig's run and the run's rig refer to each other: this key is added after both
+    # tables exist (use_alter), which PostgreSQL needs and SQLite does not mind
+    current_run_id: Mapped[int | None] = mapped_column(
+        ForeignKey("runs.id", ondelete="SET NULL", use_alter=True), nullable=True
+    )
+    last_heartbeat_at: Mapped[datetime | None] = mapped_column(nullable=True)
+    revision: Mapped[int] = mapped_column(Integer, default=1)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Run(Base):
+    """One execution (queued, running or archived) of a job on a rig, with its snapshot."""
+
+    __tablename__ = "runs"
+    __table_args__ = (
+        CheckConstraint(_in("status", RUN_STATUSES), name="status"),
+        CheckConstraint("verdict IS NULL OR " + _in("verdict", VERDICTS), name="verdict"),
+        CheckConstraint(_in("strategy", STRATEGIES), name="strategy"),
+        # the archive's usual questions: newest first, by status, per rig/job/device/profile
+        Index("ix_runs_status_queued_at", "status", "queued_at"),
+        Index("ix_runs_rig_id_queued_at", "rig_id", "queued_at"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="RESTRICT"), index=True)
+    profile_id: Mapped[int] = mapped_column(
+        ForeignKey("profiles.id", ondelete="RESTRICT"), index=True
+    )
+    device_id: Mapped[int] = mapped_column(
+        ForeignKey("devices.id", ondelete="RESTRICT"), index=True
+    )
+    rig_id: Mapped[int] = mapped_column(ForeignKey("rigs.id", ondelete="RESTRICT"))
+    status: Mapped[str] = mapped_column(String(16), default="queued")
+    verdict: Mapped[str | None] = mapped_column(String(16), nullable=True, index=True)
+    strategy: Mapped[str] = mapped_column(String(32))
+    cancel_requested: Mapped[bool] = mapped_column(
+        Boolean, default=False, server_default=false()
+    )
+    queued_at: Mapped[datetime] = mapped_column(default=utcnow, index=True)
+    started_at: Mapped[datetime | None] = mapped_column(nullable=True)
+    finished_at: Mapped[datetime | None] = mapped_column(nullable=True)
+    operator: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    software_version: Mapped[str] = mapped_column(String(64))
+    expected_duration_s: Mapped[float] = mapped_column(Float)
+    metrics: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    criteria_results: Mapped[list[Any] | None] = mapped_column(JSON, nullable=True)
+    abort_reason: Mapped[str | None] = mapped_column(Text, nullable=True)
+    loop_timing: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    # the full record of what the run ran with; the archive list never loads it
+    snapshot: Mapped[dict[str, Any]] = deferred(mapped_column(JSON, nullable=False))
+
+    rig: Mapped[Rig] = relationship(foreign_keys=[rig_id], lazy="joined", innerjoin=True)
+
+
+class RunTraceChunk(Base):
+    """A chunk (<= 0.1 s while a run runs) of a run's trace, tracecodec-encoded."""
+
+    __tablename__ = "run_trace_chunks"
+    __table_args__ = (
+        CheckConstraint("seq >= 0", name="seq_nonnegative"),
+        CheckConstraint("n_samples >= 0", name="n_samples_nonnegative"),
+    )
+
+    run_id: Mapped[int] = mapped_column(
+        ForeignKey("runs.id", ondelete="RESTRICT"), primary_key=True
+    )
+    seq: Mapped[int] = mapped_column(Integer, primary_key=True)
+    t0_s: Mapped[float] = mapped_column(Float)
+    t1_s: Mapped[float] = mapped_column(Float)
+    n_samples: Mapped[int] = mapped_column(Integer)
+    data: Mapped[bytes] = mapped_column(LargeBinary)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)

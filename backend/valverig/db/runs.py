@@ -1,0 +1,208 @@
+"""Runs: queueing (with the snapshot), the archive, cancellation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import ColumnElement, func, select, update
+from sqlalchemy.orm import Session, undefer
+
+from valverig.criteria import Criteria
+from valverig.physics.errors import Issue, ReachError
+from valverig.physics.parameters import ControllerSettings
+from valverig.physics.profiles import check_reach, pressure_needs
+from valverig.physics.sequence import expand, parse_sequence
+from valverig.version import SOFTWARE_VERSION
+
+from . import jobs as jobs_svc
+from . import profiles as profiles_svc
+from . import rigs as rigs_svc
+from .errors import ConflictError, InvalidError, NotFoundError
+from .models import TERMINAL_STATUSES, Device, Job, Profile, Rig, Run, utcnow
+
+SNAPSHOT_VERSION = 1
+SORTABLE = {
+    "id": Run.id, "queued_at": Run.queued_at, "started_at": Run.started_at,
+    "finished_at": Run.finished_at, "status": Run.status, "verdict": Run.verdict,
+}
+DEFAULT_SORT = "-queued_at"
+
+
+def _pick_rig(session: Session, rig_name: str | None) -> Rig:
+    available = rigs_svc.names(session)
+    if rig_name is None:
+        if len(available) == 1:
+            return rigs_svc.get_by_name(session, available[0])
+        reason = ("no rig is registered; PUT /rigs/{name} registers one" if not available else
+                  f"{len(available)} rigs are registered: choose one of " + ", ".join(available))
+        raise InvalidError([Issue(("rig",), reason)], type="missing",
+                           ctx={"choices": available})
+    if rig_name not in available:
+        raise InvalidError([Issue(("rig",), f"unknown rig {rig_name!r}; choose one of "
+                                  + (", ".join(available) or "(none registered)"))],
+                           ctx={"choices": available})
+    return rigs_svc.get_by_name(session, rig_name)
+
+
+def build_snapshot(session: Session, *, job: Job, rig: Rig, control_rate_hz: float
+                   ) -> tuple[dict[str, Any], float]:
+    """What the run will run with, copied now so that later edits never change it; also the
+    sequence's duration. Raises InvalidError when the rig cannot reach the profile."""
+    prow = profiles_svc.get(session, job.profile_id)
+    profile = profiles_svc.to_torque_profile(prow)
+    device = session.get(Device, job.device_id)
+    assert device is not None  # the foreign key guarantees it
+    rig_params = rigs_svc.parameters_of(rig)
+    try:
+        pressure_needed = check_reach(profile, rig_params)
+    except ReachError as err:
+        worst = max(pressure_needs(profile, rig_params), key=lambda n: n.pressure_bar)
+        raise InvalidError(
+            [Issue(("rig",), f"rig {rig.name!r}: {i.reason}") for i in err.issues],
+            type="rig_cannot_reach",
+            ctx={"rig": rig.name, "pressure_needed_bar": round(worst.pressure_bar, 1),
+                 "pressure_limit_bar": rig_params.pressure_limit_bar},
+        ) from err
+    steps = parse_sequence(job.sequence)
+    duration = expand(steps, profile.run_deg).duration_s
+    controller = ControllerSettings(**{"rate_hz": control_rate_hz, **job.controller_overrides})
+    criteria = Criteria.model_validate(job.criteria)
+    snapshot = {
+        "snapshot_version": SNAPSHOT_VERSION,
+        "software_version": SOFTWARE_VERSION,
+        "dbc_version": None,
+        "strategy": job.strategy,
+        "job": {"id": job.id, "name": job.name, "revision": job.revision},
+        "profile": {"id": prow.id, "version": prow.version, "run_deg": prow.run_deg,
+                    "max_torque_nm": prow.max_torque_nm, "six_points_nm": prow.six_points_nm,
+                    **profile.to_dict()},
+        "device": {
+            "id": device.id, "serial": device.serial, "model": device.model,
+            "manufacturer": device.manufacturer, "actuator_type": device.actuator_type,
+            "rated_torque_nm": device.rated_torque_nm,
+            "max_allowable_torque_nm": device.max_allowable_torque_nm,
+            "supply_pressure_bar": device.supply_pressure_bar,
+            "simulation": device.simulation, "revision": device.revision,
+        },
+        "sequence": {"steps": job.sequence, "duration_s": duration},
+        "criteria": criteria.model_dump(mode="json", exclude_none=True),
+        "criteria_text": [str(c) for c in criteria.items()],
+        "controller": controller.model_dump(mode="json"),
+        "controller_overrides": job.controller_overrides,
+        "rig": {"id": rig.id, "name": rig.name, "simulated": rig.simulated,
+                "parameters": rig_params.model_dump(mode="json")},
+        "pressure_needed_bar": pressure_needed,
+    }
+    return snapshot, duration
+
+
+def queue(session: Session, *, job_id: int, rig_name: str | None, control_rate_hz: float,
+          operator: str | None = None) -> Run:
+    job = jobs_svc.get(session, job_id)
+    if job.retired:
+        raise InvalidError([Issue(("job_id",), f"job {job_id} is retired")], where="path")
+    rig = _pick_rig(session, rig_name)
+    snapshot, duration = build_snapshot(session, job=job, rig=rig,
+                                        control_rate_hz=control_rate_hz)
+    run = Run(job_id=job.id, profile_id=job.profile_id, device_id=job.device_id, rig_id=rig.id,
+              status="queued", strategy=job.strategy, operator=operator,
+              software_version=SOFTWARE_VERSION, expected_duration_s=duration,
+              snapshot=snapshot, queued_at=utcnow())
+    session.add(run)
+    session.flush()
+    return run
+
+
+def get(session: Session, run_id: int, *, with_snapshot: bool = True) -> Run:
+    stmt = select(Run).where(Run.id == run_id)
+    if with_snapshot:
+        stmt = stmt.options(undefer(Run.snapshot))
+    row = session.scalar(stmt)
+    if row is None:
+        raise NotFoundError([Issue(("run_id",), f"run {run_id} does not exist")], where="path")
+    return row
+
+
+@dataclass(frozen=True)
+class RunFilter:
+    status: list[str] | None = None
+    verdict: list[str] | None = None
+    device: int | None = None
+    profile: int | None = None
+    profile_name: str | None = None
+    job: int | None = None
+    rig: str | None = None
+    since: datetime | None = None
+    until: datetime | None = None
+
+
+def parse_sort(sort: str | None) -> list[ColumnElement[Any]]:
+    keys = [k.strip() for k in (sort or DEFAULT_SORT).split(",") if k.strip()]
+    order: list[ColumnElement[Any]] = []
+    for k in keys:
+        desc = k.startswith("-")
+        name = k.lstrip("+-")
+        if name not in SORTABLE:
+            raise InvalidError([Issue(("sort",), f"cannot sort by {name!r}; choose from "
+                                      + ", ".join(sorted(SORTABLE)) + " (prefix - for "
+                                      "descending)")], where="query")
+        col = SORTABLE[name]
+        order.append(col.desc().nulls_last() if desc else col.asc().nulls_last())
+    # a stable order makes paging deterministic when the sort keys tie
+    if "id" not in {k.lstrip("+-") for k in keys}:
+        order.append(Run.id.desc())
+    return order
+
+
+def list_(session: Session, *, filters: RunFilter, sort: str | None = None, limit: int = 50,
+          offset: int = 0) -> tuple[list[Run], int]:
+    order = parse_sort(sort)
+    conds: list[ColumnElement[bool]] = []
+    f = filters
+    if f.status:
+        conds.append(Run.status.in_(f.status))
+    if f.verdict:
+        conds.append(Run.verdict.in_(f.verdict))
+    if f.device is not None:
+        conds.append(Run.device_id == f.device)
+    if f.profile is not None:
+        conds.append(Run.profile_id == f.profile)
+    if f.profile_name is not None:
+        conds.append(Run.profile_id.in_(select(Profile.id).where(Profile.name == f.profile_name)))
+    if f.job is not None:
+        conds.append(Run.job_id == f.job)
+    if f.rig is not None:
+        conds.append(Run.rig_id.in_(select(Rig.id).where(Rig.name == f.rig)))
+    if f.since is not None:
+        conds.append(Run.queued_at >= f.since)
+    if f.until is not None:
+        conds.append(Run.queued_at < f.until)
+    total = session.scalar(select(func.count(Run.id)).where(*conds)) or 0
+    rows = session.scalars(select(Run).where(*conds).order_by(*order).limit(limit).offset(offset))
+    return list(rows), total
+
+
+def cancel(session: Session, run_id: int) -> Run:
+    """A queued run is cancelled at once; a running one is asked to stop (its worker sees
+    ``cancel_requested``); a finished one cannot be cancelled (409)."""
+    now = utcnow()
+    # conditional updates: a worker may claim the run between our read and our write
+    done = session.execute(
+        update(Run).where(Run.id == run_id, Run.status == "queued")
+        .values(status="cancelled", finished_at=now, abort_reason="cancelled before it started")
+        .execution_options(synchronize_session=False)
+    ).rowcount
+    if not done:
+        session.execute(
+            update(Run).where(Run.id == run_id, Run.status == "running")
+            .values(cancel_requested=True).execution_options(synchronize_session=False)
+        )
+    session.expire_all()
+    row = get(session, run_id)
+    if row.status in TERMINAL_STATUSES and not done:
+        raise ConflictError([Issue(("run_id",), f"run {run_id} is {row.status}; only a queued "
+                                   "or running run can be cancelled")], where="path",
+                            type="state")
+    return row

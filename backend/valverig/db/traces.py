@@ -1,0 +1,37 @@
+"""A run's trace: chunks of samples, tracecodec-encoded, keyed by (run_id, seq)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from . import tracecodec
+from .models import RunTraceChunk
+
+
+def append_chunk(session: Session, *, run_id: int, seq: int,
+                 channels: Mapping[str, np.ndarray],
+                 dtypes: Mapping[str, str] | None = None) -> RunTraceChunk:
+    """Store one chunk; ``time_s`` (if present) gives its time span."""
+    data = tracecodec.encode(channels, dtypes=dtypes)
+    t = np.asarray(channels.get("time_s", []), dtype=float)
+    n = len(next(iter(channels.values()))) if channels else 0
+    row = RunTraceChunk(run_id=run_id, seq=seq, n_samples=n, data=data,
+                        t0_s=float(t[0]) if len(t) else 0.0,
+                        t1_s=float(t[-1]) if len(t) else 0.0)
+    session.add(row)
+    session.flush()
+    return row
+
+
+def read_trace(session: Session, *, run_id: int, after_seq: int = -1) -> dict[str, np.ndarray]:
+    """The run's chunks after ``after_seq``, joined in order."""
+    blobs = session.scalars(
+        select(RunTraceChunk.data)
+        .where(RunTraceChunk.run_id == run_id, RunTraceChunk.seq > after_seq)
+        .order_by(RunTraceChunk.seq)
+    )
+    return tracecodec.concat([tracecodec.decode(b) for b in blobs])

@@ -1,0 +1,154 @@
+"""Shared database fixtures: every DB and API test runs against SQLite (a temp file) and a
+real PostgreSQL (its own schema per test session), the same suite parametrised by ``db``.
+
+PostgreSQL: ``VALVERIG_TEST_POSTGRES_URL`` (default postgresql+psycopg://postgres@127.0.0.1:
+5432/test). Unreachable: its tests are skipped with the reason, unless
+``VALVERIG_REQUIRE_POSTGRES=1`` (CI), when they fail.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+from sqlalchemy import Engine, text
+from sqlalchemy.engine import make_url
+from sqlalchemy.orm import Session, sessionmaker
+
+DEFAULT_PG_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+TABLES = ("run_trace_chunks", "runs", "jobs", "devices", "profiles", "rigs")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # starlette's TestClient asks for a successor of httpx; httpx is what we test with
+    config.addinivalue_line("filterwarnings", "ignore:Using `httpx` with `starlette.testclient`")
+
+
+@dataclass
+class Database:
+    kind: str
+    url: str
+    engine: Engine
+
+    @property
+    def sessionmaker(self) -> sessionmaker[Session]:
+        from valverig.db.session import make_sessionmaker
+
+        return make_sessionmaker(self.engine)
+
+    def clear(self) -> None:
+        """Empty every table (a test starts from a fresh, seeded database)."""
+        with self.engine.begin() as conn:
+            if self.kind == "postgresql":
+                conn.execute(text("TRUNCATE " + ", ".join(TABLES) + " RESTART IDENTITY CASCADE"))
+            else:
+                conn.execute(text("UPDATE rigs SET current_run_id = NULL"))
+                for t in TABLES:
+                    conn.execute(text(f"DELETE FROM {t}"))
+
+
+def _pg_server_url() -> str:
+    return os.environ.get("VALVERIG_TEST_POSTGRES_URL", DEFAULT_PG_URL)
+
+
+def _pg_unavailable(reason: str) -> None:
+    if os.environ.get("VALVERIG_REQUIRE_POSTGRES") == "1":
+        pytest.fail(f"PostgreSQL is required (VALVERIG_REQUIRE_POSTGRES=1): {reason}")
+    pytest.skip(f"PostgreSQL not reachable: {reason}")
+
+
+def make_postgres_schema() -> tuple[str, str]:
+    """A fresh schema on the test server; (url bound to it, schema name)."""
+    from valverig.db.session import make_engine
+
+    server = _pg_server_url()
+    try:
+        admin = make_engine(server, connect_args={"connect_timeout": 3})
+        with admin.begin() as conn:
+            schema = f"vr_test_{uuid.uuid4().hex[:10]}"
+            conn.execute(text(f'CREATE SCHEMA "{schema}"'))
+        admin.dispose()
+    except Exception as err:  # any failure to connect means: no server for these tests
+        _pg_unavailable(f"{type(err).__name__}: {err}".splitlines()[0])
+    u = make_url(server)
+    url = u.update_query_dict({"options": f"-csearch_path={schema}"})
+    return url.render_as_string(hide_password=False), schema
+
+
+def drop_postgres_schema(schema: str) -> None:
+    from valverig.db.session import make_engine
+
+    admin = make_engine(_pg_server_url())
+    with admin.begin() as conn:
+        conn.execute(text(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE'))
+    admin.dispose()
+
+
+@pytest.fixture(scope="session", params=["sqlite", "postgresql"])
+def db_kind(request: pytest.FixtureRequest) -> str:
+    return request.param
+
+
+@pytest.fixture(scope="session")
+def database(db_kind: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Database]:
+    """A migrated database of each kind, for the whole session."""
+    from valverig.db import migrate
+    from valverig.db.session import make_engine
+
+    schema = None
+    if db_kind == "sqlite":
+        path = Path(tmp_path_factory.mktemp("sqlite")) / "valverig.db"
+        url = f"sqlite:///{path}"
+    else:
+        url, schema = make_postgres_schema()
+    engine = make_engine(url)
+    migrate.upgrade(engine)
+    try:
+        yield Database(db_kind, url, engine)
+    finally:
+        engine.dispose()
+        if schema is not None:
+            drop_postgres_schema(schema)
+
+
+@pytest.fixture()
+def db(database: Database) -> Database:
+    """The database, emptied and seeded with the demo data."""
+    from valverig.db.session import transaction
+    from valverig.demo import seed
+
+    database.clear()
+    with transaction(database.sessionmaker) as session:
+        seed(session)
+    return database
+
+
+@pytest.fixture()
+def session(db: Database) -> Iterator[Session]:
+    s = db.sessionmaker()
+    try:
+        yield s
+    finally:
+        s.rollback()
+        s.close()
+
+
+@pytest.fixture(scope="session")
+def app(database: Database):
+    from valverig.api.app import create_app
+    from valverig.config import Settings
+
+    return create_app(Settings(database_url=database.url))
+
+
+@pytest.fixture()
+def client(app, db: Database):
+    from fastapi.testclient import TestClient
+
+    # raise_server_exceptions=False: a 500 must show up as a 500 response, as a client sees it
+    with TestClient(app, raise_server_exceptions=False) as c:
+        yield c
