@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+from reference import assert_printed
 from scipy import signal
 
 from valverig.physics import linear as lin
@@ -22,16 +23,6 @@ RIG = RigParameters()
 WN = 2 * math.pi * 12.0
 
 
-def assert_printed(actual, printed: str, rtol: float = 0.0, err_msg: str = "") -> None:
-    """``actual`` rounds to the figure ``printed`` in physics.md: |actual - value| is at most
-    half a unit of its last printed digit (plus ``rtol`` of the value, where a printed input
-    such as p0 = 9.87 bar carries its own rounding)."""
-    mant, _, exp = printed.lower().partition("e")
-    decimals = len(mant.partition(".")[2])
-    unit = 10.0 ** (-decimals) * 10.0 ** (int(exp) if exp else 0)
-    value = float(printed)
-    assert_allclose(actual, value, rtol=0, atol=0.5 * unit * (1 + 1e-9) + rtol * abs(value),
-                    err_msg=err_msg)
 
 
 P0_RTOL = 4e-4
