@@ -20,7 +20,7 @@ from .units import BAR, DEG, L_MIN, LITRE, P_ATM_PA
 
 FIELDS = (
     # strategy and options
-    "strategy", "smooth_friction", "seed", "rigid_j", "rigid_c",
+    "strategy", "smooth_friction", "seed", "rigid_j", "rigid_c", "io_q",
     # geometry and cylinder
     "R", "xp", "yc", "l0", "S", "A_cap", "A_ann", "V_dead", "Eb", "C_i", "P_max", "run",
     "alpha_c", "alpha_o",
@@ -60,6 +60,7 @@ class SimOptions:
     smooth_friction: bool = False  # the validation variant of sec. 8.5
     noise: bool = True
     quantisation: bool = True
+    io_resolution: bool = True  # round measurements and commands as the rig's I/O does
 
 
 def torque_class(profile: TorqueProfile, rig: RigParameters) -> float:
@@ -93,6 +94,7 @@ def build_record(
         raise ValueError(f"strategy must be pressure_limitation or flow_control, got {strategy!r}")
     r["strategy"] = FLOW_CONTROL if strategy == "flow_control" else PRESSURE_LIMITATION
     r["smooth_friction"] = float(options.smooth_friction)
+    r["io_q"] = float(options.io_resolution)
     r["seed"] = float(options.seed)
     rigid_j = options.rigid_joints or rig.joint_stiffness_n_m is None
     rigid_c = options.rigid_coupling or positioner.coupling_stiffness_nm_rad is None

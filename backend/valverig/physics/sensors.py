@@ -68,3 +68,54 @@ def sample(x, d, p, rng, m) -> None:
     m[M_PS] = x[X_PS]
     m[M_PN] = x[X_PN]
     m[M_THETA] = x[X_TH]
+
+
+# Resolution of the rig's I/O (value = raw * scale + offset, raw an integer, clipped to the
+# range): what crosses the rig's fieldbus. The offline simulator applies the same rounding so
+# that a lockstep run over the bus and an offline run see identical numbers; a bus test keeps
+# these equal to the signals of rig.dbc.
+IO_ANGLE = (1e-4, 0.0, -838.8608, 838.8607)  # valve opening angle [deg]
+IO_TORQUE = (0.01, 0.0, -83886.08, 83886.07)  # shaft torque [N·m]
+IO_PRESSURE = (0.01, -10.0, -10.0, 645.35)  # gauge pressures [bar]
+IO_PREF = (0.01, 0.0, 0.0, 655.35)  # pressure reference [bar]
+IO_VALVE = (3.0518509475997192e-05, 0.0, -1.0, 1.0)  # proportional-valve command [1]
+IO_SETPOINT = (0.002, -10.0, -10.0, 121.07)  # positioner setpoint [deg]
+
+
+@njit(cache=True)
+def io_round(v: float, scale: float, offset: float, lo: float, hi: float) -> float:
+    """One value through the rig I/O: clipped to the range, rounded to the resolution (round
+    half to even, as the bus codec does)."""
+    if v < lo:
+        v = lo
+    elif v > hi:
+        v = hi
+    return np.rint((v - offset) / scale) * scale + offset
+
+
+@njit(cache=True)
+def angle_out_deg(alpha: float, run: float) -> float:
+    """Rig angle α [rad] to the valve opening angle at the I/O [deg]."""
+    return alpha / (math.pi / 180.0) + 0.5 * run / (math.pi / 180.0)
+
+
+@njit(cache=True)
+def angle_in_rad(deg: float, run: float) -> float:
+    """Valve opening angle at the I/O [deg] to the rig angle α [rad]."""
+    return (deg - 0.5 * run / (math.pi / 180.0)) * (math.pi / 180.0)
+
+
+@njit(cache=True)
+def io_measurements(m, p) -> None:
+    """Apply the I/O resolution to a measurement vector in place (SI units)."""
+    sa, oa, la, ha = IO_ANGLE
+    m[M_ALPHA] = angle_in_rad(io_round(angle_out_deg(m[M_ALPHA], p.run), sa, oa, la, ha), p.run)
+    st, ot, lt, ht = IO_TORQUE
+    m[M_TORQUE] = io_round(m[M_TORQUE], st, ot, lt, ht)
+    sp, op, lp, hp = IO_PRESSURE
+    m[M_PCAP] = io_round(m[M_PCAP] / 1e5, sp, op, lp, hp) * 1e5
+    m[M_PANN] = io_round(m[M_PANN] / 1e5, sp, op, lp, hp) * 1e5
+    src = m[M_PS] if p.strategy > 0.5 else m[M_PN]
+    src = io_round(src / 1e5, sp, op, lp, hp) * 1e5
+    m[M_PS] = src
+    m[M_PN] = src

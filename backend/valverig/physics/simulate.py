@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from .controllers.base import controller_init, controller_step
-from .controllers.common import O_DIST, O_I, O_MFEED, O_MREF, O_PREF, O_PSTAR
+from .controllers.common import O_DIR, O_DIST, O_I, O_MFEED, O_MREF, O_PREF, O_PSTAR
 from .kinematics import transmission
 from .metrics import (
     MT_EMAX,
@@ -41,7 +41,17 @@ from .parameters import ControllerSettings, PositionerParameters, RigParameters
 from .plant import derivatives, new_discrete, plant_advance
 from .profiles import TorqueProfile, check_reach
 from .record import SimOptions, build_record, profile_arrays
-from .sensors import new_rng, sample
+from .sensors import (
+    IO_PREF,
+    IO_SETPOINT,
+    IO_VALVE,
+    angle_in_rad,
+    angle_out_deg,
+    io_measurements,
+    io_round,
+    new_rng,
+    sample,
+)
 from .sequence import HOLD, RAMP, ExpandedSequence, Step, default_sequence, expand
 from .state import (
     D_DIST,
@@ -53,6 +63,12 @@ from .state import (
     D_QD,
     D_STUCK_P,
     D_STUCK_R,
+    M_ALPHA,
+    M_PANN,
+    M_PCAP,
+    M_PN,
+    M_PS,
+    M_TORQUE,
     NM,
     NU,
     U_DIST,
@@ -123,6 +139,104 @@ def initial_state(x, d, p, prof_a, prof_o, prof_c) -> float:
     return m0
 
 
+# loop bookkeeping shared by the simulator and the control worker
+L_SEG, L_STROKE, L_LAST_RAMP = 0, 1, 2
+NL = 4
+
+
+@njit(cache=True)
+def new_loop_state(loop) -> None:
+    loop[L_SEG] = 0.0
+    loop[L_STROKE] = -1.0
+    loop[L_LAST_RAMP] = -1.0
+
+
+@njit(nogil=True, cache=True)
+def control_period(k, p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs, ndirs, m,
+                   cs, o, loop, metrics, strokes, on_stop) -> float:
+    """One control period at t_k = k Tc from the measurements ``m``: sequencer (the positioner
+    setpoint), torque controller (outputs in ``o``) and the streamed metrics. Returns the
+    setpoint as rig angle α_ref [rad]. The offline simulator and the control worker both call
+    exactly this."""
+    Tc = p.Tc
+    t = k * Tc
+    nseg = kinds.shape[0]
+    seg = int(loop[L_SEG])
+    while seg < nseg - 1 and t >= t1s[seg] - 1e-9:
+        seg += 1
+    loop[L_SEG] = seg
+    kind = kinds[seg]
+    dur = t1s[seg] - t0s[seg]
+    frac = min(max((t - t0s[seg]) / dur, 0.0), 1.0) if dur > 0 else 1.0
+    a_ref = a0s[seg] + frac * (a1s[seg] - a0s[seg])
+    stroke_pending = int(loop[L_STROKE])
+    last_ramp = int(loop[L_LAST_RAMP])
+    if kind == RAMP and last_ramp != seg:
+        if stroke_pending >= 0:
+            strokes[stroke_pending] = np.nan
+        stroke_pending = seg
+        last_ramp = seg
+    controller_step(cs, m, p, prof_a, prof_o, prof_c, seg, kind, float(dirs[seg]),
+                    float(ndirs[seg]), t - t0s[seg], o)
+    am = m[M_ALPHA]
+    if stroke_pending >= 0 and abs(am - a1s[stroke_pending]) <= STROKE_TOL_FRACTION * p.run:
+        strokes[stroke_pending] = t - t0s[stroke_pending]
+        stroke_pending = -1
+    if kind == RAMP:
+        e = (o[O_MREF] - o[O_MFEED]) / metrics[MT_MMAX]
+        metrics[MT_SUM_E2] += e * e
+        metrics[MT_N] += 1.0
+        if abs(e) > metrics[MT_EMAX]:
+            metrics[MT_EMAX] = abs(e)
+        if on_stop:
+            metrics[MT_STOP_T] += Tc
+    elif last_ramp >= 0:
+        ov = dirs[last_ramp] * (am - a1s[last_ramp]) / DEG
+        if ov > metrics[MT_OVERSHOOT]:
+            metrics[MT_OVERSHOOT] = ov
+    if p.strategy > 0.5:
+        p_ctrl = max(m[M_PCAP], m[M_PANN])
+    else:
+        p_ctrl = m[M_PN]
+    if p_ctrl > metrics[MT_PEAK_P]:
+        metrics[MT_PEAK_P] = p_ctrl
+    metrics[MT_FINAL_ERR] = abs(a_ref - am) / DEG
+    metrics[MT_STEPS] = k + 1
+    loop[L_STROKE] = stroke_pending
+    loop[L_LAST_RAMP] = last_ramp
+    return a_ref
+
+
+@njit(cache=True)
+def close_strokes(loop, strokes) -> None:
+    """A stroke still pending when the sequence ends did not reach its target."""
+    if loop[L_STROKE] >= 0:
+        strokes[int(loop[L_STROKE])] = np.nan
+
+
+@njit(cache=True)
+def measured_trace_row(tr, t, a_ref, m, o, p) -> None:
+    """Trace channels 0-12 from what a rig measures and commands (the worker's trace)."""
+    half = 0.5 * p.run
+    tr[0] = t
+    tr[1] = (a_ref + half) / DEG
+    tr[2] = (m[M_ALPHA] + half) / DEG
+    tr[4] = o[O_MREF]
+    tr[5] = o[O_MFEED]
+    if p.strategy > 0.5:
+        tr[6] = np.nan
+        tr[7] = (m[M_PANN] if o[O_DIR] > 0 else m[M_PCAP]) / BAR
+        tr[10] = m[M_PS] / BAR
+        tr[12] = o[O_I]
+    else:
+        tr[6] = o[O_PSTAR] / BAR
+        tr[7] = m[M_PN] / BAR
+        tr[10] = np.nan
+        tr[12] = o[O_DIST]
+    tr[8] = m[M_PCAP] / BAR
+    tr[9] = m[M_PANN] / BAR
+
+
 @njit(nogil=True, cache=True)
 def run_sequence(p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs, ndirs, n_ctrl,
                  rng, trace, record, metrics, strokes, x, d) -> None:
@@ -133,6 +247,8 @@ def run_sequence(p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs, ndi
     m = np.zeros(NM)
     u = np.zeros(NU)
     pending = np.zeros(NU)
+    loop = np.zeros(NL)
+    new_loop_state(loop)
     m0 = initial_state(x, d, p, prof_a, prof_o, prof_c)
     u[U_THREF] = p.alpha_c
     u[U_DIST] = 1.0
@@ -143,92 +259,47 @@ def run_sequence(p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs, ndi
     d[D_PCAP] = aux[5]
     d[D_PANN] = aux[6]
     sample(x, d, p, rng, m)
-    m[1] = m0  # the filter starts at Mref(0)
-    controller_init(cs, m, p, m0)
+    m[M_TORQUE] = m0  # the filter starts at Mref(0)
+    if p.io_q > 0.5:
+        io_measurements(m, p)
+    controller_init(cs, m, p, m[M_TORQUE])
     pending[U_PREF] = u[U_PREF]
     pending[U_DIST] = 1.0
     pending[U_THREF] = p.alpha_c
     n_sub = int(p.n_sub)
-    Tc = p.Tc
-    nseg = kinds.shape[0]
-    seg = 0
-    run = p.run
-    stroke_pending = -1
-    tol = STROKE_TOL_FRACTION * run
-    last_ramp = -1
+    io_q = p.io_q > 0.5
     for k in range(n_ctrl):
-        t = k * Tc
-        while seg < nseg - 1 and t >= t1s[seg] - 1e-9:
-            seg += 1
-        kind = kinds[seg]
-        dur = t1s[seg] - t0s[seg]
-        frac = min(max((t - t0s[seg]) / dur, 0.0), 1.0) if dur > 0 else 1.0
-        a_ref = a0s[seg] + frac * (a1s[seg] - a0s[seg])
-        if kind == RAMP and last_ramp != seg:
-            if stroke_pending >= 0:
-                strokes[stroke_pending] = np.nan
-            stroke_pending = seg
-            last_ramp = seg
         sample(x, d, p, rng, m)
-        controller_step(cs, m, p, prof_a, prof_o, prof_c, seg, kind, float(dirs[seg]),
-                        float(ndirs[seg]), t - t0s[seg], o)
-        # metrics (streamed)
-        am = m[0]
-        if stroke_pending >= 0 and abs(am - a1s[stroke_pending]) <= tol:
-            strokes[stroke_pending] = t - t0s[stroke_pending]
-            stroke_pending = -1
-        if kind == RAMP:
-            e = (o[O_MREF] - o[O_MFEED]) / metrics[MT_MMAX]
-            metrics[MT_SUM_E2] += e * e
-            metrics[MT_N] += 1.0
-            if abs(e) > metrics[MT_EMAX]:
-                metrics[MT_EMAX] = abs(e)
-            if d[D_ONSTOP] > 0.5:
-                metrics[MT_STOP_T] += Tc
-        elif last_ramp >= 0:
-            ov = dirs[last_ramp] * (am - a1s[last_ramp]) / DEG
-            if ov > metrics[MT_OVERSHOOT]:
-                metrics[MT_OVERSHOOT] = ov
-        if p.strategy > 0.5:
-            p_ctrl = max(d[D_PCAP], d[D_PANN])
-        else:
-            p_ctrl = x[X_PN]
-        if p_ctrl > metrics[MT_PEAK_P]:
-            metrics[MT_PEAK_P] = p_ctrl
-        metrics[MT_FINAL_ERR] = abs(a_ref - am) / DEG
+        if io_q:
+            io_measurements(m, p)
+        a_ref = control_period(k, p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs,
+                               ndirs, m, cs, o, loop, metrics, strokes, d[D_ONSTOP] > 0.5)
         if record:
             tr = trace[k]
-            tr[0] = t
-            tr[1] = a_ref / DEG + 0.5 * run / DEG
-            tr[2] = am / DEG + 0.5 * run / DEG
-            tr[3] = x[X_TH] / DEG + 0.5 * run / DEG
-            tr[4] = o[O_MREF]
-            tr[5] = o[O_MFEED]
-            if p.strategy > 0.5:
-                tr[6] = np.nan
-                tr[7] = (d[D_PANN] if o[6] > 0 else d[D_PCAP]) / BAR
-                tr[10] = x[X_PS] / BAR
-                tr[12] = o[O_I]
-            else:
-                tr[6] = o[O_PSTAR] / BAR
-                tr[7] = x[X_PN] / BAR
-                tr[10] = np.nan
-                tr[12] = d[D_DIST]
-            tr[8] = d[D_PCAP] / BAR
-            tr[9] = d[D_PANN] / BAR
+            measured_trace_row(tr, k * p.Tc, a_ref, m, o, p)
+            tr[3] = x[X_TH] / DEG + 0.5 * p.run / DEG
             tr[11] = (x[X_PPN] - P_ATM_PA) / BAR
             tr[13] = d[D_QD] / L_MIN
             tr[14] = d[D_ONSTOP]
+            if p.strategy < 0.5:
+                tr[12] = d[D_DIST]
         # ZOH with one period of delay: apply what was computed at the previous sample
         u[U_I] = pending[U_I]
         u[U_PREF] = pending[U_PREF]
         u[U_DIST] = pending[U_DIST]
-        pending[U_I] = o[O_I]
-        pending[U_PREF] = o[O_PREF]
+        if io_q:
+            pending[U_I] = io_round(o[O_I], IO_VALVE[0], IO_VALVE[1], IO_VALVE[2], IO_VALVE[3])
+            pending[U_PREF] = io_round(o[O_PREF] / BAR, IO_PREF[0], IO_PREF[1], IO_PREF[2],
+                                       IO_PREF[3]) * BAR
+            u[U_THREF] = angle_in_rad(io_round(angle_out_deg(a_ref, p.run), IO_SETPOINT[0],
+                                               IO_SETPOINT[1], IO_SETPOINT[2], IO_SETPOINT[3]),
+                                      p.run)
+        else:
+            pending[U_I] = o[O_I]
+            pending[U_PREF] = o[O_PREF]
+            u[U_THREF] = a_ref
         pending[U_DIST] = o[O_DIST]
-        u[U_THREF] = a_ref
         plant_advance(x, d, p, u, n_sub, scratch)
-        metrics[MT_STEPS] = k + 1
         finite = True
         for i in range(x.shape[0]):
             if not np.isfinite(x[i]):
@@ -236,8 +307,7 @@ def run_sequence(p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs, ndi
         if not finite or abs(x[X_ALPHA]) > 3.0:
             metrics[MT_STABLE] = 0.0
             break
-    if stroke_pending >= 0:
-        strokes[stroke_pending] = np.nan
+    close_strokes(loop, strokes)
     metrics[MT_NX] = 0.0
 
 
@@ -291,7 +361,8 @@ def prepare(spec: RunSpec) -> _Prepared:
         (seq.phi0_deg - half) * DEG, (seq.phi1_deg - half) * DEG,
         seq.dir.astype(np.float64), seq.next_dir.astype(np.float64),
     )
-    n_ctrl = math.ceil(seq.duration_s / rec["Tc"] - 1e-9)
+    # samples at t = 0, Tc, ..., floor(T/Tc) Tc: floor(T f) + 1 of them
+    n_ctrl = math.floor(seq.duration_s / rec["Tc"] + 1e-9) + 1
     return _Prepared(spec, rec, profile_arrays(profile), seq, seg, n_ctrl, profile.max_torque_nm)
 
 

@@ -1,0 +1,95 @@
+"""``valverig worker`` (one control worker per rig) and ``valverig bus check``."""
+
+from __future__ import annotations
+
+import logging
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+err_console = Console(stderr=True)
+bus_app = typer.Typer(help="The rig's CAN protocol.", no_args_is_help=True)
+
+
+def worker_cmd(
+    rig: Annotated[str | None, typer.Option(help="the rig this worker drives")] = None,
+    simulated: Annotated[bool, typer.Option("--simulated", help="the simulated rig node "
+                                            "(default unless --interface is given)")] = False,
+    interface: Annotated[str | None, typer.Option(help="python-can interface: socketcan, "
+                                                  "pcan, kvaser, ...")] = None,
+    channel: Annotated[str | None, typer.Option(help="CAN channel, e.g. can0")] = None,
+    bitrate: Annotated[int, typer.Option(help="CAN bitrate [bit/s]")] = 1_000_000,
+    lockstep: Annotated[bool, typer.Option("--lockstep", help="simulated rig: one control "
+                                           "period per command frame, as fast as possible")] = (
+        False),
+    realtime: Annotated[bool, typer.Option("--realtime", help="paced by the wall clock")] = (
+        False),
+    campaigns: Annotated[bool, typer.Option("--campaigns", help="a compute worker for "
+                                            "robustness campaigns (not available yet)")] = False,
+    lease_s: Annotated[float, typer.Option(min=2.0, max=300.0, help="lease duration")] = 10.0,
+    max_runs: Annotated[int | None, typer.Option(min=1, help="exit after this many runs")] = (
+        None),
+) -> None:
+    """One control worker bound to one rig (DESIGN.md sec. 3)."""
+    from ..config import Settings
+    from ..worker.process import WorkerConfigError, WorkerOptions, run_worker
+    from ..worker.store import RigBusyError, UnknownRigError
+
+    if campaigns:
+        err_console.print("[bold red]error:[/] --campaigns: compute workers come with the "
+                          "campaigns feature; this version has none")
+        raise typer.Exit(2)
+    if rig is None:
+        err_console.print("[bold red]error:[/] --rig NAME is required")
+        raise typer.Exit(2)
+    if lockstep and realtime:
+        err_console.print("[bold red]error:[/] choose one of --lockstep and --realtime")
+        raise typer.Exit(2)
+    if simulated and interface:
+        err_console.print("[bold red]error:[/] --simulated and --interface exclude each other")
+        raise typer.Exit(2)
+    settings = Settings()
+    pacing = "lockstep" if lockstep else "realtime" if realtime else settings.sim_pacing
+    if interface and interface != "virtual":
+        pacing = "realtime"  # real hardware runs on the wall clock
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+    opts = WorkerOptions(rig=rig, database_url=settings.database_url,
+                         simulated=not interface or (interface == "virtual" and not channel),
+                         interface=interface or "virtual", channel=channel, bitrate=bitrate,
+                         pacing=pacing, lease_s=lease_s, max_runs=max_runs)
+    try:
+        code = run_worker(opts)
+    except (WorkerConfigError, RigBusyError, UnknownRigError) as err:
+        err_console.print(f"[bold red]error:[/] {err}")
+        raise typer.Exit(2) from None
+    raise typer.Exit(code)
+
+
+@bus_app.command("check")
+def bus_check(
+    rate_hz: Annotated[float, typer.Option(min=1.0, max=10000.0, help="control rate")] = 500.0,
+    bitrate: Annotated[int, typer.Option(min=10_000, max=8_000_000, help="bit/s")] = 1_000_000,
+) -> None:
+    """Worst-case bus load of the rig protocol (bit stuffing included)."""
+    from ..bus.codec import DBC_VERSION
+    from ..bus.load import bus_load
+
+    rows, load = bus_load(rate_hz, bitrate)
+    t = Table(title=f"rig.dbc {DBC_VERSION} at {rate_hz:g} Hz, {bitrate / 1e6:g} Mbit/s")
+    for c in ("frame", "id", "bytes", "rate [Hz]", "worst-case bits", "bit/s"):
+        t.add_column(c)
+    for r in rows:
+        t.add_row(r.name, f"0x{r.frame_id:03X}", str(r.length), f"{r.rate_hz:g}", str(r.bits),
+                  f"{r.bits_per_s:,.0f}")
+    Console().print(t)
+    verdict = "OK" if load <= 0.5 else "ABOVE the 50 % budget"
+    Console().print(f"worst-case bus load: {100 * load:.1f} % ({verdict})")
+    if load > 1.0:
+        raise typer.Exit(1)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("worker")(worker_cmd)
+    app.add_typer(bus_app, name="bus")

@@ -1,0 +1,186 @@
+"""The control worker process: one per rig. Registers and heartbeats its rig, claims queued
+runs one at a time, executes them over CAN (simulated rig node or real I/O) and records the
+outcome; reaps runs of workers that died. The only place where database and bus meet.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import socket
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from sqlalchemy import bindparam, select
+
+from ..bus.factory import open_bus
+from ..db.migrate import current_revision, head_revision
+from ..db.models import Run
+from ..db.session import make_engine
+from ..physics.simulate import warm_up
+from .link import RigLink
+from .runner import RunExecutor
+from .store import RunStore
+
+log = logging.getLogger(__name__)
+HEARTBEAT_S = 1.0
+REAP_S = 2.0
+
+
+# built once: the cancel poll runs 20 times a second beside the control loop
+_CANCEL_Q = select(Run.cancel_requested).where(Run.id == bindparam("run_id"))
+
+
+class WorkerConfigError(RuntimeError):
+    """The worker cannot start: an unknown schema, rig or interface."""
+
+
+@dataclass(frozen=True)
+class WorkerOptions:
+    rig: str
+    database_url: str
+    simulated: bool = True
+    interface: str = "virtual"
+    channel: str | None = None
+    bitrate: int = 1_000_000
+    pacing: str = "lockstep"
+    lease_s: float = 10.0
+    poll_s: float = 0.2
+    max_runs: int | None = None
+    seed: int = 1
+
+
+def spec_from_snapshot(snapshot: dict, *, seed: int = 1):
+    """The run as the physics package describes it (controllers, sequence, rig; for a
+    simulated rig also the device's simulation parameters)."""
+    from ..bus.simnode import node_spec
+
+    return node_spec(snapshot, seed=seed)
+
+
+class Worker:
+    def __init__(self, opts: WorkerOptions) -> None:
+        self.opts = opts
+        self.stop = threading.Event()
+        self.engine = make_engine(opts.database_url)
+        cur, head = current_revision(self.engine), head_revision()
+        if cur != head:
+            raise WorkerConfigError(
+                f"the database schema is {cur or 'empty'}, this worker knows {head}: run "
+                "`valverig db upgrade` once, from one place, with the matching version")
+        self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{opts.rig}"
+        self.store = RunStore(self.engine, worker_id=self.worker_id, lease_s=opts.lease_s)
+        self.runs_done = 0
+        self._local = threading.local()
+        self.node: Any = None
+        self.link: RigLink | None = None
+
+    def _cancel_requested(self, run_id: int) -> bool:
+        # one connection per polling thread, kept open: a fresh one per poll costs ~1 ms
+        c = getattr(self._local, "conn", None)
+        if c is None:
+            c = self._local.conn = self.engine.connect()
+        try:
+            value = c.execute(_CANCEL_Q, {"run_id": run_id}).scalar()
+            c.rollback()
+        except Exception:
+            self._local.conn = None
+            c.close()
+            raise
+        return bool(value)
+
+    def _background(self) -> None:
+        last_reap = 0.0
+        while not self.stop.wait(HEARTBEAT_S):
+            try:
+                self.store.heartbeat(self.opts.rig)
+                if time.monotonic() - last_reap >= REAP_S:
+                    last_reap = time.monotonic()
+                    for rid in self.store.reap_expired():
+                        log.warning("run %s aborted: worker lost", rid)
+            except Exception as err:
+                log.warning("heartbeat failed: %s", err)
+
+    def open(self) -> None:
+        o = self.opts
+        self.store.register_rig(o.rig)
+        warm_up()  # compile before the first run, so the first sample is not late
+        if o.simulated:
+            from ..bus.simnode import SimulatedRigNode
+
+            channel = o.channel or f"valverig-{o.rig}-{os.getpid()}"
+            self.node = SimulatedRigNode(channel, pacing=o.pacing).start()
+            bus = open_bus("virtual", channel)
+        else:
+            bus = open_bus(o.interface, o.channel or "can0", o.bitrate)
+        self.link = RigLink(bus)
+        self.executor = RunExecutor(self.link, pacing=o.pacing, node=self.node,
+                                    cancel_check=self._cancel_requested, stop=self.stop)
+
+    def serve_forever(self) -> int:
+        bg = threading.Thread(target=self._background, name="worker-heartbeat", daemon=True)
+        bg.start()
+        try:
+            while not self.stop.is_set():
+                if self.opts.max_runs is not None and self.runs_done >= self.opts.max_runs:
+                    break
+                claimed = self.store.claim_next(self.opts.rig)
+                if claimed is None:
+                    self.stop.wait(self.opts.poll_s)
+                    continue
+                self.run_one(claimed)
+        finally:
+            self.stop.set()
+            bg.join(timeout=2.0)
+            self.close()
+        return 0
+
+    def run_one(self, claimed) -> None:
+        snap = claimed.snapshot
+        try:
+            spec = spec_from_snapshot(snap, seed=self.opts.seed)
+        except Exception as err:
+            self.store.finish(claimed.run_id, status="aborted", metrics=None,
+                              criteria_results=[], verdict=None,
+                              abort_reason=f"snapshot not runnable: {err}", loop_stats=None)
+            return
+        log.info("run %s on %s: %s, %s", claimed.run_id, self.opts.rig, spec.strategy,
+                 spec.profile.name if spec.profile else "")
+        t_exec = time.perf_counter()
+        out = self.executor.execute(
+            claimed.run_id, spec, self.store, criteria=snap.get("criteria"),
+            device_max_torque_nm=(snap.get("device") or {}).get("max_allowable_torque_nm"))
+        self.store.finish(claimed.run_id, status=out.status, metrics=out.metrics,
+                          criteria_results=out.criteria_results, verdict=out.verdict,
+                          abort_reason=out.abort_reason, loop_stats=out.loop_stats)
+        self.runs_done += 1
+        log.info("run %s executed in %.2f s wall", claimed.run_id, time.perf_counter() - t_exec)
+        log.info("run %s %s%s", claimed.run_id, out.status,
+                 f" ({out.abort_reason})" if out.abort_reason else
+                 f", verdict {out.verdict}" if out.verdict else "")
+
+    def close(self) -> None:
+        try:
+            self.store.release_rig(self.opts.rig)
+        except Exception as err:
+            log.warning("could not release rig %s: %s", self.opts.rig, err)
+        if self.link is not None:
+            self.link.close()
+        if self.node is not None:
+            self.node.stop()
+        self.engine.dispose()
+
+
+def run_worker(opts: WorkerOptions) -> int:
+    w = Worker(opts)
+
+    def _stop(_sig, _frm) -> None:
+        w.stop.set()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    w.open()
+    return w.serve_forever()

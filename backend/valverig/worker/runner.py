@@ -1,0 +1,445 @@
+"""Executing one run over CAN: the snapshot's sequence, the torque controller of the physics
+package (the same compiled ``control_period`` the offline simulator calls), interlocks, the
+trace, criteria, and a safe end however the run ends.
+
+Per control period k (t_k = k Tc): wait for sample k from the rig (lockstep: the next frame;
+realtime: the absolute deadline), check the interlocks, run ``control_period``, send the
+command frame, buffer the trace row. The trace goes to a writer thread in blocks of at most
+0.1 s, so a slow database never stalls the loop. After the sequence: a depressurise phase
+(pump unloaded, relief vented), then the criteria and the verdict.
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import queue
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from ..bus.codec import Distributor, Mode
+from ..criteria import Criteria, evaluate, verdict
+from ..physics.controllers.base import controller_init
+from ..physics.controllers.common import NC, NO, O_DIST, O_I, O_MFEED, O_MREF, O_PREF
+from ..physics.kinematics import tau_m
+from ..physics.metrics import MT_MMAX, MT_STABLE, NMT, metrics_from_arrays
+from ..physics.sensors import angle_in_rad, angle_out_deg
+from ..physics.simulate import (
+    NL,
+    TRACE_CHANNELS,
+    TRACE_UNITS,
+    RunSpec,
+    close_strokes,
+    control_period,
+    measured_trace_row,
+    new_loop_state,
+    prepare,
+)
+from ..physics.state import M_ALPHA, M_PANN, M_PCAP, M_PN, M_PS, M_TORQUE, NM
+from ..physics.units import BAR, DEG
+from .interlocks import Interlocks
+from .link import RigLink, Sample
+
+log = logging.getLogger(__name__)
+
+WORKER_CHANNELS = (
+    "time_s", "setpoint_deg", "angle_deg", "torque_ref_nm", "torque_nm", "pressure_ref_bar",
+    "pressure_bar", "pressure_cap_bar", "pressure_annulus_bar", "supply_pressure_bar",
+    "valve_command",
+)
+_COLS = [TRACE_CHANNELS.index(c) for c in WORKER_CHANNELS]
+LOCKSTEP_TIMEOUT_S = 0.25  # no sample for this long in lockstep: stale
+REALTIME_STALE_PERIODS = 5
+DEPRESSURISE_S = 2.0
+DEPRESSURISED_BAR = 2.0
+CANCEL_POLL_S = 0.05
+LEASE_RENEW_S = 1.0
+
+
+class RunSink(Protocol):
+    """What the runner needs from the run store (``valverig.worker.store.RunStore``)."""
+
+    def renew(self, run_id: int) -> Any: ...
+    def trace_writer(self, run_id: int, channels: list[str], units: dict[str, str]) -> Any: ...
+    def finish(self, run_id: int, **kw: Any) -> None: ...
+    def store_artifact(self, run_id: int, kind: str, data: bytes, media_type: str) -> None: ...
+
+
+class AbortError(Exception):
+    def __init__(self, reason: str, status: str = "aborted"):
+        super().__init__(reason)
+        self.reason = reason
+        self.status = status
+
+
+@dataclass
+class Outcome:
+    status: str
+    verdict: str | None
+    abort_reason: str | None
+    metrics: dict | None
+    criteria_results: list[dict]
+    samples: int
+    loop_stats: dict | None
+    wall_s: float
+    safe_command_at: float | None = None
+
+
+@dataclass
+class _Watch:
+    """Lease renewal and cancel polling off the control loop's path."""
+
+    sink: RunSink
+    run_id: int
+    cancel_check: Any
+    cancel: threading.Event = field(default_factory=threading.Event)
+    lost: threading.Event = field(default_factory=threading.Event)
+    stop: threading.Event = field(default_factory=threading.Event)
+
+    def run(self) -> None:
+        last_renew = 0.0
+        while not self.stop.wait(CANCEL_POLL_S):
+            now = time.monotonic()
+            try:
+                if now - last_renew >= LEASE_RENEW_S:
+                    last_renew = now
+                    r = self.sink.renew(self.run_id)
+                    if not getattr(r, "ok", True):
+                        self.lost.set()
+                    if getattr(r, "cancel_requested", False):
+                        self.cancel.set()
+                if self.cancel_check is not None and self.cancel_check(self.run_id):
+                    self.cancel.set()
+            except Exception as err:
+                log.warning("lease/cancel check failed: %s", err)
+
+
+def loop_statistics(starts: np.ndarray, period_s: float) -> dict:
+    """Period statistics of a real-time loop: actual periods against the nominal one."""
+    if len(starts) < 3:
+        return {}
+    per = np.diff(starts)
+    err = np.abs(per - period_s)
+    return {
+        "period_s": period_s, "periods": len(per),
+        "p50_ms": float(np.percentile(per, 50) * 1e3),
+        "p99_ms": float(np.percentile(per, 99) * 1e3),
+        "p999_ms": float(np.percentile(per, 99.9) * 1e3),
+        "max_ms": float(per.max() * 1e3),
+        "error_p50_ms": float(np.percentile(err, 50) * 1e3),
+        "error_p99_ms": float(np.percentile(err, 99) * 1e3),
+        "error_p999_ms": float(np.percentile(err, 99.9) * 1e3),
+        "error_max_ms": float(err.max() * 1e3),
+        "overruns": int(np.sum(per > 1.5 * period_s)),
+    }
+
+
+class RunExecutor:
+    """Runs snapshots on one rig through ``link``; ``node`` is the simulated rig, if any."""
+
+    def __init__(self, link: RigLink, *, pacing: str = "lockstep", node: Any = None,
+                 cancel_check: Any = None, stop: threading.Event | None = None) -> None:
+        if pacing not in ("lockstep", "realtime"):
+            raise ValueError("pacing must be lockstep or realtime")
+        self.link = link
+        self.pacing = pacing
+        self.node = node
+        self.cancel_check = cancel_check
+        self.stop = stop or threading.Event()
+        self.safe_command_at: float | None = None
+
+    # the rig's safe state --------------------------------------------------------------------
+    def command_safe(self, mode: Mode = Mode.SAFE, setpoint_deg: float = 0.0) -> None:
+        """Safe state first (DESIGN.md sec. 4): relief open, valves in float centre, the
+        positioner setpoint held."""
+        msg = self.link.codec.command(pressure_ref_bar=0.0, valve_command=0.0,
+                                      positioner_setpoint_deg=setpoint_deg,
+                                      distributor=int(Distributor.FLOAT), mode=int(mode),
+                                      counter=0)
+        try:
+            self.link.send(msg)
+        except Exception as err:
+            log.error("safe-state command failed: %s", err)
+        if self.safe_command_at is None:
+            self.safe_command_at = time.time()
+
+    def _wait_sample(self, expect: int, deadline: float | None) -> Sample:
+        """Sample ``expect`` (lockstep) or the newest one by ``deadline`` (realtime)."""
+        q = self.link.samples
+        if self.pacing == "lockstep":
+            # the answer usually comes within ~0.2 ms: poll briefly (yielding the GIL) before
+            # sleeping on the queue, which costs a thread wake-up per period
+            spin_end = time.perf_counter() + 0.002
+            while time.perf_counter() < spin_end:
+                try:
+                    s = q.get_nowait()
+                except queue.Empty:
+                    time.sleep(0)
+                    continue
+                d = (s.counter - expect) & 0xFFFF
+                if d == 0:
+                    return s
+                if d < 0x8000:
+                    raise AbortError(f"stale measurements: sample counter jumped from {expect} "
+                                     f"to {s.counter}")
+            end = time.monotonic() + LOCKSTEP_TIMEOUT_S
+            while True:
+                left = end - time.monotonic()
+                if left <= 0:
+                    raise AbortError(f"stale measurements: no sample {expect} from the rig within "
+                                  f"{LOCKSTEP_TIMEOUT_S * 1e3:.0f} ms")
+                try:
+                    s = q.get(timeout=left)
+                except queue.Empty:
+                    continue
+                d = (s.counter - expect) & 0xFFFF
+                if d == 0:
+                    return s
+                if d < 0x8000:
+                    raise AbortError(f"stale measurements: sample counter jumped from {expect} to "
+                                  f"{s.counter}")
+        # realtime: sleep to the deadline, then take the newest sample
+        assert deadline is not None
+        while True:
+            now = time.monotonic()
+            if now >= deadline:
+                break
+            if deadline - now > 0.002:
+                time.sleep(deadline - now - 0.001)
+        newest = None
+        while True:
+            try:
+                newest = q.get_nowait()
+            except queue.Empty:
+                break
+        if newest is None:
+            raise _NoSampleError
+        return newest
+
+    def execute(self, run_id: int, spec: RunSpec, sink: RunSink, *,
+                criteria: dict | None = None, device_max_torque_nm: float | None = None,
+                record_dir: Path | None = None) -> Outcome:
+        """Run ``spec`` as run ``run_id``; always ends with the rig in its safe state."""
+        t_wall = time.perf_counter()
+        self.safe_command_at = None
+        prep = prepare(spec)
+        p = prep.rec
+        tc = float(p["Tc"])
+        run_deg = spec.profile.run_deg if spec.profile else 90.0
+        half = 0.5 * run_deg
+        run_rad = float(p["run"])
+        rig = spec.rig
+        tau_max = float(np.max(tau_m(np.linspace(-0.5 * run_deg, 0.5 * run_deg, 181) * DEG,
+                                     rig.crank_radius_m, rig.pivot_x_m, rig.pivot_y_m)))
+        inter = Interlocks(rig.pressure_limit_bar,
+                           tau_max * rig.cap_area_m2 * rig.pressure_limit_bar * BAR,
+                           device_max_torque_nm, run_deg, prep.max_torque_nm, tc,
+                           source_name="supply" if spec.strategy == "flow_control" else "node")
+        channels = list(WORKER_CHANNELS)
+        units = {c: TRACE_UNITS[c] for c in channels}
+        writer = sink.trace_writer(run_id, channels, units)
+        tmp = Path(record_dir or tempfile.gettempdir()) / f"valverig-run-{run_id}.blf"
+        self.link.drain()
+        self.link.start_recording(tmp)
+        watch = _Watch(sink, run_id, self.cancel_check)
+        wthread = threading.Thread(target=watch.run, name=f"lease-{run_id}", daemon=True)
+        wthread.start()
+        cs = np.zeros(NC)
+        o = np.zeros(NO)
+        m = np.zeros(NM)
+        loop = np.zeros(NL)
+        new_loop_state(loop)
+        metrics = np.zeros(NMT)
+        metrics[MT_MMAX] = prep.max_torque_nm
+        metrics[MT_STABLE] = 1.0
+        strokes = np.full(prep.seq.n, np.nan)
+        block = np.full((max(1, round(0.1 / tc)), len(TRACE_CHANNELS)), np.nan)
+        n_block = 0
+        samples = 0
+        starts: list[float] = []
+        status = "finished"
+        reason: str | None = None
+        kinds = prep.seg[0]
+        a_ref = float(p["alpha_c"])
+        self._last_counter = 0
+        self._stale = 0
+        old_switch = sys.getswitchinterval()
+        gc_was = gc.isenabled()
+        try:
+            # the writer and lease threads must not hold the GIL for the default 5 ms while the
+            # loop waits for a frame
+            sys.setswitchinterval(0.0005)
+            if self.pacing == "realtime":
+                gc.collect()
+                gc.freeze()
+                gc.disable()
+            if self.node is not None:
+                self.node.load(spec)
+            s0 = self._first(prep)
+            self._fill(m, s0, run_rad)
+            controller_init(cs, m, p, m[M_TORQUE])
+            t0 = time.monotonic()
+            for k in range(prep.n_ctrl):
+                deadline = t0 + k * tc
+                try:
+                    s = self._wait_sample(k + 1, deadline)
+                except _NoSampleError:
+                    if k > REALTIME_STALE_PERIODS:
+                        raise AbortError("stale measurements: no new sample from the rig") from None
+                    s = s0
+                if self.pacing == "realtime":
+                    starts.append(time.monotonic())
+                    if samples and (s.counter - self._last_counter) & 0xFFFF == 0:
+                        self._stale += 1
+                        if self._stale >= REALTIME_STALE_PERIODS:
+                            raise AbortError("stale measurements: the sample counter stopped at "
+                                          f"{s.counter}")
+                    else:
+                        self._stale = 0
+                self._last_counter = s.counter
+                self._check_link()
+                self._fill(m, s, run_rad)
+                a_ref = control_period(k, p, *prep.prof, *prep.seg, m, cs, o, loop, metrics,
+                                       strokes, False)
+                setpoint_deg = angle_out_deg(a_ref, run_rad)
+                self.link.send(self.link.codec.command(
+                    pressure_ref_bar=o[O_PREF] / BAR, valve_command=o[O_I],
+                    positioner_setpoint_deg=setpoint_deg,
+                    distributor=_dist(o[O_DIST]), mode=int(Mode.RUN), counter=k))
+                reason = inter.check(
+                    cap_bar=s.cap_bar, annulus_bar=s.annulus_bar, source_bar=s.source_bar,
+                    torque_nm=s.torque_nm, angle_deg=s.angle_deg,
+                    ramp=kinds[int(loop[0])] == 1, torque_error_nm=o[O_MREF] - o[O_MFEED])
+                if reason:
+                    raise AbortError(reason)
+                measured_trace_row(block[n_block], k * tc, a_ref, m, o, p)
+                n_block += 1
+                samples += 1
+                if n_block == block.shape[0]:
+                    writer.put({c: block[:n_block, j].copy() for c, j in zip(channels, _COLS,
+                                                                            strict=True)})
+                    n_block = 0
+                if watch.cancel.is_set():
+                    raise AbortError("cancelled by the operator", status="cancelled")
+                if self.stop.is_set():
+                    raise AbortError("worker stopped before the run ended")
+                if watch.lost.is_set():
+                    raise AbortError("lease lost: the database no longer lists this worker")
+        except AbortError as ab:
+            self.command_safe(setpoint_deg=a_ref / DEG + half)
+            status, reason = ab.status, ab.reason
+        except Exception as err:
+            self.command_safe(setpoint_deg=a_ref / DEG + half)
+            log.exception("run %s failed", run_id)
+            status, reason = "aborted", f"worker error: {type(err).__name__}: {err}"
+        finally:
+            sys.setswitchinterval(old_switch)
+            if self.pacing == "realtime":
+                if gc_was:
+                    gc.enable()
+                gc.unfreeze()
+        if n_block:
+            writer.put({c: block[:n_block, j].copy() for c, j in zip(channels, _COLS,
+                                                                    strict=True)})
+        # every run ends with a depressurise phase (pump unloaded, relief vented)
+        log.debug("run %s loop done in %.2f s", run_id, time.perf_counter() - t_wall)
+        self._depressurise(a_ref / DEG + half, status == "finished")
+        log.debug("run %s depressurised at %.2f s", run_id, time.perf_counter() - t_wall)
+        watch.stop.set()
+        wthread.join(timeout=2.0)
+        close_strokes(loop, strokes)
+        writer_error = None
+        try:
+            writer.close()
+        except Exception as err:
+            writer_error = err
+        self.link.stop_recording()
+        try:
+            sink.store_artifact(run_id, "can.blf", tmp.read_bytes(), "application/octet-stream")
+        except OSError as err:
+            log.error("CAN log of run %s lost: %s", run_id, err)
+        finally:
+            tmp.unlink(missing_ok=True)
+        met = metrics_from_arrays(metrics, strokes, prep.seq).to_dict()
+        met.pop("time_on_stops_s", None)  # the rig does not see the actuator's stops
+        results: list[dict] = []
+        verd = None
+        if writer_error is not None and status == "finished":
+            status, reason = "aborted", f"trace not stored: {writer_error}"
+        if status == "finished" and criteria:
+            results = evaluate(Criteria.model_validate(criteria), met)
+            verd = verdict(results)
+        stats = loop_statistics(np.array(starts), tc) if starts else None
+        return Outcome(status, verd, reason, met if samples else None, results, samples, stats,
+                       time.perf_counter() - t_wall, self.safe_command_at)
+
+    def _first(self, prep) -> Sample:
+        """The arming sample (counter 0): the rig at rest, pre-charged (physics.md sec. 8.6)."""
+        try:
+            return self._wait_first()
+        except queue.Empty:
+            raise AbortError("stale measurements: the rig sends no samples") from None
+
+    def _wait_first(self) -> Sample:
+        end = time.monotonic() + 2.0
+        while True:
+            s = self.link.samples.get(timeout=max(0.0, end - time.monotonic()))
+            if s.counter == 0:
+                return s
+
+    def _check_link(self) -> None:
+        hw = self.link.interlock
+        if hw:
+            raise AbortError(hw)
+        if self.link.bus_error is not None:
+            raise AbortError(f"bus fault: {self.link.bus_error}")
+
+    @staticmethod
+    def _fill(m: np.ndarray, s: Sample, run: float) -> None:
+        m[M_ALPHA] = angle_in_rad(s.angle_deg, run)
+        m[M_TORQUE] = s.torque_nm
+        m[M_PCAP] = s.cap_bar * BAR
+        m[M_PANN] = s.annulus_bar * BAR
+        m[M_PS] = s.source_bar * BAR
+        m[M_PN] = s.source_bar * BAR
+
+    def _depressurise(self, setpoint_deg: float, clean: bool) -> None:
+        """Vent the rig: depressurise mode until the pressures are low (or a time limit)."""
+        end = time.monotonic() + DEPRESSURISE_S
+        k = 0
+        mode = Mode.DEPRESSURISE if clean else Mode.SAFE
+        while time.monotonic() < end:
+            self.link.send(self.link.codec.command(
+                pressure_ref_bar=0.0, valve_command=0.0, positioner_setpoint_deg=setpoint_deg,
+                distributor=int(Distributor.FLOAT), mode=int(mode), counter=k))
+            k += 1
+            try:
+                s = self.link.samples.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            if max(s.cap_bar, s.annulus_bar, s.source_bar) < DEPRESSURISED_BAR:
+                break
+            if self.pacing == "realtime":
+                time.sleep(0.01)
+
+
+class _NoSampleError(Exception):
+    pass
+
+
+def _dist(v: float) -> int:
+    if v > 0.5:
+        return int(Distributor.ANNULUS)
+    if v < -0.5:
+        return int(Distributor.CAP)
+    return int(Distributor.FLOAT)
+
+
+__all__ = ["WORKER_CHANNELS", "AbortError", "Outcome", "RunExecutor", "loop_statistics"]
