@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import typer
 
-from . import service, simulation
+from . import accounts, service, simulation, worker
 
 
 def register_all(app: typer.Typer) -> None:
-    for mod in (simulation, service):
+    for mod in (simulation, service, worker, accounts):
         mod.register(app)
