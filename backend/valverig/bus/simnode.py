@@ -63,6 +63,7 @@ class Faults:
     guard_door_open: bool = False
     freeze_counter: bool = False
     pressure_offset_bar: float = 0.0
+    torque_offset_nm: float = 0.0
     silent: bool = False
 
 
@@ -174,7 +175,8 @@ class SimulatedRigNode:
         source = m[M_PS] if self._flow else m[M_PN]
         n = self._sample_counter
         self._send(self._codec.motion(angle_deg=angle_out_deg(m[M_ALPHA], self._run),
-                                      torque_nm=m[M_TORQUE], sample=n))
+                                      torque_nm=m[M_TORQUE] + self.faults.torque_offset_nm,
+                                      sample=n))
         self._send(self._codec.pressures(cap_bar=m[M_PCAP] / BAR + off,
                                          annulus_bar=m[M_PANN] / BAR + off,
                                          source_bar=source / BAR + off, sample=n))

@@ -1,0 +1,126 @@
+"""The worker's control loop over CAN against the simulated rig node (no database):
+same numbers as offline, interlocks, cancel, and the CAN log."""
+
+from __future__ import annotations
+
+import io
+import threading
+import time
+
+import can
+import numpy as np
+import pytest
+from fakes import MemorySink
+
+from valverig.bus.codec import Codec, Command, Mode
+from valverig.bus.factory import open_bus
+from valverig.bus.simnode import SimulatedRigNode
+from valverig.physics import RunSpec, simulate
+from valverig.physics.sequence import Hold, Ramp
+from valverig.worker.link import RigLink
+from valverig.worker.runner import WORKER_CHANNELS, RunExecutor
+
+SHORT = [Hold(duration_s=0.5), Ramp(target_deg=30.0, speed_deg_s=8.0), Hold(duration_s=3.0)]
+
+
+@pytest.fixture
+def rig(request):
+    channel = f"t-runner-{request.node.name}"
+    node = SimulatedRigNode(channel, pacing="lockstep").start()
+    link = RigLink(open_bus("virtual", channel))
+    yield node, link
+    link.close()
+    node.stop()
+
+
+def _commands(blf: bytes) -> list[tuple[float, Command]]:
+    codec = Codec()
+    reader = can.BLFReader(io.BytesIO(blf))
+    out = []
+    for msg in reader:
+        f = codec.decode(msg)
+        if isinstance(f, Command):
+            out.append((msg.timestamp, f))
+    return out
+
+
+@pytest.mark.parametrize("strategy", ["pressure_limitation", "flow_control"])
+def test_lockstep_run_over_can_equals_the_offline_simulation(rig, strategy):
+    node, link = rig
+    spec = RunSpec(strategy=strategy)
+    sink = MemorySink()
+    out = RunExecutor(link, pacing="lockstep", node=node).execute(1, spec, sink)
+    assert out.status == "finished", out.abort_reason
+    offline = simulate(spec)
+    tr = sink.writer.trace()
+    assert list(tr) == list(WORKER_CHANNELS)
+    # floor(T f) + 1 samples for a sequence of T = 24.969 s at f = 500 Hz
+    assert len(tr["time_s"]) == out.samples == int(np.floor(24.96918 * 500)) + 1
+    d = tr["torque_nm"] - offline.trace["torque_nm"]
+    assert np.sqrt(np.mean(d**2)) / 5000 < 0.005  # within 0.5 % RMS of the profile maximum
+    np.testing.assert_array_equal(tr["torque_nm"], offline.trace["torque_nm"])
+    assert out.metrics["torque_rms_error_pct"] == offline.metrics.torque_rms_error_pct
+    assert "can.blf" in sink.artifacts
+
+
+def test_every_run_ends_depressurised_through_the_safe_valves(rig):
+    node, link = rig
+    sink = MemorySink()
+    out = RunExecutor(link, pacing="lockstep", node=node).execute(
+        2, RunSpec(sequence=SHORT), sink)
+    assert out.status == "finished"
+    cmds = _commands(sink.artifacts["can.blf"])
+    assert cmds[-1][1].mode == Mode.DEPRESSURISE
+    assert node.mode == Mode.DEPRESSURISE
+
+
+@pytest.mark.parametrize(
+    ("fault", "needle"),
+    [
+        ("estop", "emergency stop pressed"),
+        ("guard_door_open", "guard door open"),
+        ("freeze_counter", "stale measurements"),
+        ("pressure_offset_bar", "over-pressure"),
+    ],
+)
+def test_interlocks_command_the_safe_state_before_the_abort_is_recorded(rig, fault, needle):
+    node, link = rig
+    sink = MemorySink()
+
+    def inject() -> None:
+        time.sleep(0.6)
+        setattr(node.faults, fault, 300.0 if fault == "pressure_offset_bar" else True)
+
+    threading.Thread(target=inject, daemon=True).start()
+    ex = RunExecutor(link, pacing="lockstep", node=node)
+    out = ex.execute(3, RunSpec(sequence=[Hold(duration_s=600.0)]), sink)
+    recorded_at = time.time()
+    assert out.status == "aborted"
+    assert needle in out.abort_reason
+    safe = [(t, c) for t, c in _commands(sink.artifacts["can.blf"]) if c.mode == Mode.SAFE]
+    assert safe, "no safe-state command in the CAN log"
+    assert safe[0][0] <= recorded_at
+    assert node.mode != Mode.RUN
+
+
+def test_cancel_reaches_the_safe_state_within_100_ms(rig):
+    node, link = rig
+    sink = MemorySink(cancel_at=time.monotonic() + 1.0)
+    ex = RunExecutor(link, pacing="lockstep", node=node, cancel_check=sink.cancel_requested)
+    t_cancel_wall = time.time() + (sink.cancel_at - time.monotonic())
+    out = ex.execute(4, RunSpec(sequence=[Hold(duration_s=600.0)]), sink)
+    assert out.status == "cancelled"
+    safe = [t for t, c in _commands(sink.artifacts["can.blf"]) if c.mode == Mode.SAFE]
+    assert safe and safe[0] - t_cancel_wall < 0.1
+
+
+def test_tracking_error_beyond_the_abort_limit_aborts(rig):
+    """A torque transducer reading 4 kN·m off: the controller's bounded correction cannot
+    close the gap, so the run aborts rather than emulate a wrong valve."""
+    node, link = rig
+    node.faults.torque_offset_nm = -4000.0
+    sink = MemorySink()
+    out = RunExecutor(link, pacing="lockstep", node=node).execute(
+        5, RunSpec(sequence=SHORT), sink)
+    assert out.status == "aborted"
+    assert "tracking error beyond the abort limit" in out.abort_reason
