@@ -11,7 +11,8 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).parent
-SCRIPTS = ["bench_simulation.py", "bench_robustness.py", "validation.py", "bench_api.py"]
+SCRIPTS = ["bench_simulation.py", "bench_robustness.py", "validation.py", "bench_api.py",
+           "bench_worker.py"]
 
 
 def _api_rows(data: dict) -> list[dict]:

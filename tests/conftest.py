@@ -12,6 +12,7 @@ import os
 import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import pytest
@@ -19,8 +20,14 @@ from sqlalchemy import Engine, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
+from auth_helpers import TEST_PASSWORD, make_client
+
 DEFAULT_PG_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
-TABLES = ("run_trace_chunks", "runs", "jobs", "devices", "profiles", "rigs")
+TABLES = ("run_artifacts", "run_trace_chunks", "runs", "jobs", "devices", "profiles", "rigs")
+# children first (SQLite deletes in this order); the audit log refuses DELETE by a trigger
+ACCOUNT_TABLES = ("audit_log", "login_attempts", "browser_sessions", "api_tokens", "users")
+SQLITE_AUDIT_NO_DELETE = ("CREATE TRIGGER audit_log_no_delete BEFORE DELETE ON audit_log "
+                          "BEGIN SELECT RAISE(ABORT, 'audit_log is append-only'); END")
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -44,11 +51,14 @@ class Database:
         """Empty every table (a test starts from a fresh, seeded database)."""
         with self.engine.begin() as conn:
             if self.kind == "postgresql":
-                conn.execute(text("TRUNCATE " + ", ".join(TABLES) + " RESTART IDENTITY CASCADE"))
+                conn.execute(text("TRUNCATE " + ", ".join(ACCOUNT_TABLES + TABLES)
+                                  + " RESTART IDENTITY CASCADE"))
             else:
                 conn.execute(text("UPDATE rigs SET current_run_id = NULL"))
-                for t in TABLES:
+                conn.execute(text("DROP TRIGGER IF EXISTS audit_log_no_delete"))
+                for t in ACCOUNT_TABLES + TABLES:
                     conn.execute(text(f"DELETE FROM {t}"))
+                conn.execute(text(SQLITE_AUDIT_NO_DELETE))
 
 
 def _pg_server_url() -> str:
@@ -145,10 +155,60 @@ def app(database: Database):
     return create_app(Settings(database_url=database.url))
 
 
-@pytest.fixture()
-def client(app, db: Database):
-    from fastapi.testclient import TestClient
+@lru_cache(maxsize=1)
+def _test_password_hash() -> str:
+    from valverig.auth.passwords import hash_password
 
-    # raise_server_exceptions=False: a 500 must show up as a 500 response, as a client sees it
-    with TestClient(app, raise_server_exceptions=False) as c:
+    return hash_password(TEST_PASSWORD)
+
+
+@pytest.fixture()
+def api_tokens(db: Database) -> dict[str, str]:
+    """One user per role (``test-viewer``, ``test-technician``, ``test-admin``, password
+    :data:`TEST_PASSWORD`) and a bearer token of each, created directly in the database."""
+    from datetime import timedelta
+
+    from valverig.auth.roles import ROLES
+    from valverig.db import accounts
+    from valverig.db.models import User, utcnow
+    from valverig.db.session import transaction
+
+    now = utcnow()
+    out: dict[str, str] = {}
+    with transaction(db.sessionmaker) as s:
+        for role in ROLES:
+            user = User(name=f"test-{role}", role=role, password_hash=_test_password_hash(),
+                        created_at=now, updated_at=now)
+            s.add(user)
+            s.flush()
+            _, out[role] = accounts.create_token(s, user=user, name="fixture", role=role,
+                                                 now=now, expires_at=now + timedelta(days=1))
+    return out
+
+
+@pytest.fixture()
+def client(app, db: Database, api_tokens: dict[str, str]):
+    """A client signed in as ``test-admin`` (bearer token)."""
+    with make_client(app, api_tokens["admin"]) as c:
         yield c
+
+
+@pytest.fixture()
+def admin_client(client):
+    return client
+
+
+@pytest.fixture()
+def technician_client(app, api_tokens: dict[str, str]):
+    return make_client(app, api_tokens["technician"])
+
+
+@pytest.fixture()
+def viewer_client(app, api_tokens: dict[str, str]):
+    return make_client(app, api_tokens["viewer"])
+
+
+@pytest.fixture()
+def anon_client(app, db: Database):
+    """No credentials at all."""
+    return make_client(app)

@@ -45,6 +45,12 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(
         4 * 1024 * 1024, ge=1024, description="largest request body accepted (413 beyond)"
     )
+    session_hours: float = Field(
+        12.0, gt=0, le=24 * 30, description="lifetime of a browser session (sign in again after)"
+    )
+    login_token_hours: float = Field(
+        12.0, gt=0, le=24 * 30, description="lifetime of a token from POST /auth/token"
+    )
 
     @field_validator("cors_origins", mode="before")
     @classmethod
@@ -57,6 +63,13 @@ class Settings(BaseSettings):
 
                 return json.loads(v)
             return [o.strip() for o in v.split(",") if o.strip()]
+        return v
+
+    @field_validator("cors_origins")
+    @classmethod
+    def _no_wildcard(cls, v: list[str]) -> list[str]:
+        if any(o == "*" or "*" in o for o in v):
+            raise ValueError("a wildcard CORS origin is refused: list the origins")
         return v
 
     @property

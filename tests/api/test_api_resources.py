@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from api_builders import demo_ids, device_body, job_body, profile_body
 
+from valverig.db import migrate
 from valverig.physics.parameters import PositionerParameters, RigParameters
 
 D, J, R = "/api/v1/devices", "/api/v1/jobs", "/api/v1/rigs"
@@ -15,7 +16,8 @@ def test_health_reports_database_and_schema(client, db):
     body = h.json()
     assert body["status"] == "ok"
     assert body["database"] == {"ok": True, "backend": db.kind}
-    assert body["schema"] == {"head": "0001", "current": "0001", "up_to_date": True}
+    head = migrate.head_revision()
+    assert body["schema"] == {"head": head, "current": head, "up_to_date": True}
     assert body["software_version"]
 
 

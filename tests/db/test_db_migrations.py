@@ -39,8 +39,9 @@ def test_upgrade_from_empty_matches_the_models(empty_url):
             ctx = MigrationContext.configure(conn, opts={"compare_type": True})
             assert compare_metadata(ctx, Base.metadata) == []
         tables = set(inspect(engine).get_table_names())
-        assert tables == {"alembic_version", "profiles", "devices", "jobs", "rigs", "runs",
-                          "run_trace_chunks"}
+        assert {"alembic_version", "profiles", "devices", "jobs", "rigs", "runs",
+                "run_trace_chunks", "users", "api_tokens", "browser_sessions", "login_attempts",
+                "audit_log"} <= tables
         # idempotent
         assert migrate.upgrade(engine) == migrate.head_revision()
     finally:
@@ -104,7 +105,7 @@ def test_cli_db_upgrade_works_from_any_cwd(tmp_path):
     r = subprocess.run([str(exe), "db", "upgrade"], cwd=tmp_path, env=env, capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 0, r.stderr
-    assert "schema revision 0001" in r.stdout
+    assert f"schema revision {migrate.head_revision()}" in r.stdout
 
 
 def test_serve_refuses_a_public_bind_without_secret_key(monkeypatch):

@@ -13,12 +13,27 @@ from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 
 from valverig.config import Settings, get_settings
+from valverig.db.models import utcnow
 from valverig.db.session import make_engine, make_sessionmaker
 from valverig.version import SOFTWARE_VERSION
 
 from . import errors
 from .middleware import BodySizeLimitMiddleware
-from .routes import devices, health, jobs, profiles, rigs, runs
+from .routes import (
+    audit,
+    auth,
+    devices,
+    health,
+    jobs,
+    profiles,
+    rigs,
+    run_data,
+    runs,
+    tokens,
+    users,
+)
+from .security import AppGuard
+from .security_headers import SecurityHeadersMiddleware
 
 API_PREFIX = "/api/v1"
 log = logging.getLogger("valverig.api")
@@ -43,16 +58,26 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         description="Units are in every field name. Times are UTC, ISO 8601 with an offset. "
                     "Errors answer `{detail: [{loc, msg, type}]}`.",
         lifespan=lifespan,
+        # every route: its declared role is enforced, a route without one is refused
+        dependencies=[AppGuard],
     )
     app.state.settings = settings
     app.state.engine = engine
     app.state.sessionmaker = make_sessionmaker(engine)
+    # the time that decides token expiry and login throttling (tests replace it)
+    app.state.clock = utcnow
     errors.install(app)
-    for module in (health, profiles, devices, jobs, rigs, runs):
+    for module in (health, auth, tokens, users, audit, profiles, devices, jobs, rigs, runs):
         app.include_router(module.router, prefix=API_PREFIX)
+    app.include_router(run_data.router, prefix=API_PREFIX)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
-                           allow_methods=["*"], allow_headers=["*"], expose_headers=["ETag"])
-    # outermost, so an oversized body is refused before anything reads it
+                           allow_methods=["GET", "POST", "PUT", "PATCH", "DELETE"],
+                           allow_headers=["Authorization", "Content-Type", "If-Match",
+                                          "X-CSRF-Token", "Last-Event-ID"],
+                           expose_headers=["ETag", "Location", "Retry-After"])
+    # before the routes, so an oversized body is refused before anything reads it
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
+    # around everything, so that every answer (413s included) carries them
+    app.add_middleware(SecurityHeadersMiddleware)
     return app

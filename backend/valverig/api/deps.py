@@ -1,4 +1,5 @@
-"""Dependencies: the request's database session (one transaction) and the settings."""
+"""Dependencies: the request's database session (one transaction, with the write's audit
+row) and the settings."""
 
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ from valverig.db.errors import InvalidError
 from valverig.db.session import begin_write
 from valverig.physics.errors import Issue
 
+from .audit_trail import write_pending
+
 READ_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
 
@@ -24,6 +27,8 @@ def get_session(request: Request) -> Iterator[Session]:
         if request.method not in READ_METHODS:
             begin_write(session)
         yield session
+        # the write's audit row (see api.audit_trail) commits with the write itself
+        write_pending(request, session)
         session.commit()
     except BaseException:
         session.rollback()

@@ -43,7 +43,8 @@ def error_response(status: int, detail: list[dict[str, Any]],
 async def _service_error(_request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, ServiceError)
     return error_response(exc.status_code,
-                          [issue_detail(i, exc.where, exc.type, exc.ctx) for i in exc.issues])
+                          [issue_detail(i, exc.where, exc.type, exc.ctx) for i in exc.issues],
+                          headers=exc.headers)
 
 
 async def _validation_error(_request: Request, exc: Exception) -> JSONResponse:

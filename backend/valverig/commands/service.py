@@ -71,16 +71,31 @@ def serve(
         raise typer.Exit(2)
     revision = prepare_database(settings, seed=True)
     log.info("database %s at schema revision %s", _redacted(settings.database_url), revision)
+    from valverig.commands.accounts import create_first_admin
+
+    create_first_admin(settings)
+    supervisor = None
     if no_worker:
         log.info("--no-worker: no embedded worker is started")
     else:
-        # the control worker and the compute worker come with a later issue
-        log.info("no embedded worker yet: runs stay queued until a worker for their rig runs")
+        from valverig.worker.supervisor import WorkerSupervisor
+
+        # a child process, paced by VALVERIG_SIM_PACING (realtime: a person sees a real run)
+        supervisor = WorkerSupervisor.simulated("sim-1", settings.sim_pacing).start()
     import uvicorn
 
     from valverig.api.app import create_app
+    from valverig.worker.reaper import start_reaper
 
-    uvicorn.run(create_app(settings), host=host, port=port, log_level="info")
+    api = create_app(settings)
+    # runs whose worker's lease expired are aborted ("worker lost") and their rigs freed
+    reaper = start_reaper(api.state.engine, interval_s=2.0)
+    try:
+        uvicorn.run(api, host=host, port=port, log_level="info")
+    finally:
+        if supervisor is not None:
+            supervisor.stop()
+        reaper.stop()
 
 
 def register(app: typer.Typer) -> None:

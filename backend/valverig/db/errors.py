@@ -4,7 +4,10 @@
      ├── NotFoundError     the addressed resource does not exist        -> 404
      ├── ConflictError     duplicate key, stale If-Match, wrong state    -> 409
      ├── InvalidError      the input is invalid (carries physics Issues) -> 422
-     └── TooLargeError     the input is larger than the service accepts  -> 413
+     ├── TooLargeError     the input is larger than the service accepts  -> 413
+     ├── UnauthorizedError no valid credentials (WWW-Authenticate)       -> 401
+     ├── ForbiddenError    authenticated, but not allowed                -> 403
+     └── ThrottledError    too many failed sign-ins (Retry-After)        -> 429
 
 ``loc`` paths are relative to the request body (``("sequence", 0, "target_deg")``); the API
 prefixes them with ``"body"``, ``"query"`` or ``"path"``.
@@ -28,6 +31,7 @@ class ServiceError(Exception):
         if type is not None:
             self.type = type
         self.ctx = ctx
+        self.headers: dict[str, str] | None = None
         super().__init__("; ".join(str(i) for i in issues))
 
 
@@ -54,3 +58,27 @@ class TooLargeError(ServiceError):
 def prefixed(issues: list[Issue], *prefix: str | int) -> list[Issue]:
     """The issues with ``prefix`` put in front of their loc."""
     return [Issue((*prefix, *i.loc), i.reason, i.line, i.column) for i in issues]
+
+
+class UnauthorizedError(ServiceError):
+    status_code = 401
+    type = "not_authenticated"
+
+    def __init__(self, issues: list[Issue] | str, *, where: str = "header",
+                 type: str | None = None, ctx: dict | None = None):
+        super().__init__(issues, where=where, type=type, ctx=ctx)
+        self.headers = {"WWW-Authenticate": 'Bearer realm="valverig"'}
+
+
+class ForbiddenError(ServiceError):
+    status_code = 403
+    type = "forbidden"
+
+
+class ThrottledError(ServiceError):
+    status_code = 429
+    type = "throttled"
+
+    def __init__(self, issues: list[Issue] | str, *, retry_after: str, where: str = "body"):
+        super().__init__(issues, where=where, ctx={"retry_after_s": int(retry_after)})
+        self.headers = {"Retry-After": retry_after}

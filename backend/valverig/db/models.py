@@ -46,6 +46,8 @@ TERMINAL_STATUSES = ("finished", "aborted", "cancelled")
 VERDICTS = ("pass", "marginal", "fail")
 RIG_STATUSES = ("offline", "idle", "running", "maintenance", "fault")
 STRATEGIES = ("pressure_limitation", "flow_control")
+ROLES = ("viewer", "technician", "admin")
+TOKEN_KINDS = ("api", "login")
 
 
 def utcnow() -> datetime:
@@ -177,6 +179,9 @@ class Rig(Base):
         ForeignKey("runs.id", ondelete="SET NULL", use_alter=True), nullable=True
     )
     last_heartbeat_at: Mapped[datetime | None] = mapped_column(nullable=True)
+    # the worker serving the rig and its lease (database clock; valverig.worker.store)
+    worker_id: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    lease_expires_at: Mapped[datetime | None] = mapped_column(nullable=True)
     revision: Mapped[int] = mapped_column(Integer, default=1)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(default=utcnow)
@@ -193,6 +198,8 @@ class Run(Base):
         # the archive's usual questions: newest first, by status, per rig/job/device/profile
         Index("ix_runs_status_queued_at", "status", "queued_at"),
         Index("ix_runs_rig_id_queued_at", "rig_id", "queued_at"),
+        # the reaper's question: running runs whose lease has expired
+        Index("ix_runs_status_lease_expires_at", "status", "lease_expires_at"),
     )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
@@ -220,6 +227,12 @@ class Run(Base):
     criteria_results: Mapped[list[Any] | None] = mapped_column(JSON, nullable=True)
     abort_reason: Mapped[str | None] = mapped_column(Text, nullable=True)
     loop_timing: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    # the worker holding the running run and its lease (database clock)
+    lease_owner: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    lease_expires_at: Mapped[datetime | None] = mapped_column(nullable=True)
+    # the trace's channel names (in chunk order) and their units, set when the trace starts
+    trace_channels: Mapped[list[Any] | None] = mapped_column(JSON, nullable=True)
+    trace_units: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     # the full record of what the run ran with; the archive list never loads it
     snapshot: Mapped[dict[str, Any]] = deferred(mapped_column(JSON, nullable=False))
 
@@ -244,3 +257,128 @@ class RunTraceChunk(Base):
     n_samples: Mapped[int] = mapped_column(Integer)
     data: Mapped[bytes] = mapped_column(LargeBinary)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class RunArtifact(Base):
+    """A file a run produced (e.g. kind ``can.blf``, its raw CAN traffic), one per kind."""
+
+    __tablename__ = "run_artifacts"
+    __table_args__ = (
+        UniqueConstraint("run_id", "kind"),
+        CheckConstraint("size_bytes >= 0", name="size_bytes_nonnegative"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="RESTRICT"))
+    kind: Mapped[str] = mapped_column(String(64))
+    media_type: Mapped[str] = mapped_column(String(128))
+    size_bytes: Mapped[int] = mapped_column(Integer)
+    data: Mapped[bytes] = deferred(mapped_column(LargeBinary, nullable=False))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class User(Base):
+    """An account; never deleted (audit rows and runs name it), disabled instead."""
+
+    __tablename__ = "users"
+    __table_args__ = (CheckConstraint(_in("role", ROLES), name="role"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(64), unique=True)
+    # an Argon2 hash (PHC string); the password itself is never stored
+    password_hash: Mapped[str] = mapped_column(String(255))
+    role: Mapped[str] = mapped_column(String(16))
+    disabled: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class ApiToken(Base):
+    """A bearer token: ``api`` (created for scripts) or ``login`` (from /auth/token).
+
+    Only the SHA-256 of the token is stored; ``prefix`` identifies it in listings.
+    """
+
+    __tablename__ = "api_tokens"
+    __table_args__ = (
+        CheckConstraint(_in("role", ROLES), name="role"),
+        CheckConstraint(_in("kind", TOKEN_KINDS), name="kind"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="RESTRICT"), index=True)
+    created_by_id: Mapped[int | None] = mapped_column(
+        ForeignKey("users.id", ondelete="RESTRICT"), nullable=True
+    )
+    name: Mapped[str] = mapped_column(String(200))
+    kind: Mapped[str] = mapped_column(String(16))
+    role: Mapped[str] = mapped_column(String(16))
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    prefix: Mapped[str] = mapped_column(String(16))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    expires_at: Mapped[datetime] = mapped_column()
+    revoked_at: Mapped[datetime | None] = mapped_column(nullable=True)
+    last_used_at: Mapped[datetime | None] = mapped_column(nullable=True)
+
+    user: Mapped[User] = relationship(foreign_keys=[user_id], lazy="joined", innerjoin=True)
+
+
+class BrowserSession(Base):
+    """A signed-in browser: the cookie's SHA-256 and the CSRF token's SHA-256."""
+
+    __tablename__ = "browser_sessions"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="RESTRICT"), index=True)
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    csrf_hash: Mapped[str] = mapped_column(String(64))
+    client_address: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    expires_at: Mapped[datetime] = mapped_column()
+    last_seen_at: Mapped[datetime] = mapped_column(default=utcnow)
+    revoked_at: Mapped[datetime | None] = mapped_column(nullable=True)
+
+    user: Mapped[User] = relationship(lazy="joined", innerjoin=True)
+
+
+class LoginAttempt(Base):
+    """One sign-in attempt (for throttling): the name tried and the client address."""
+
+    __tablename__ = "login_attempts"
+    __table_args__ = (
+        Index("ix_login_attempts_username_at", "username", "at"),
+        Index("ix_login_attempts_address_at", "address", "at"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    username: Mapped[str] = mapped_column(String(200))
+    address: Mapped[str] = mapped_column(String(64))
+    at: Mapped[datetime] = mapped_column(default=utcnow)
+    success: Mapped[bool] = mapped_column(Boolean)
+
+
+class AuditEntry(Base):
+    """One write: who (``actor``, ``user_id``, ``via``), when, what, on what, from where.
+
+    Append-only: database triggers refuse UPDATE and DELETE (migration 0002).
+    """
+
+    __tablename__ = "audit_log"
+    __table_args__ = (
+        Index("ix_audit_log_actor_at", "actor", "at"),
+        Index("ix_audit_log_action_at", "action", "at"),
+        Index("ix_audit_log_target_type_at", "target_type", "at"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    at: Mapped[datetime] = mapped_column(default=utcnow, index=True)
+    user_id: Mapped[int | None] = mapped_column(
+        ForeignKey("users.id", ondelete="RESTRICT"), nullable=True
+    )
+    actor: Mapped[str] = mapped_column(String(200))
+    via: Mapped[str] = mapped_column(String(16))
+    action: Mapped[str] = mapped_column(String(64))
+    target_type: Mapped[str] = mapped_column(String(64))
+    target_id: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    client_address: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    details: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)

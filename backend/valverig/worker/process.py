@@ -11,6 +11,7 @@ import signal
 import socket
 import threading
 import time
+import uuid
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,7 +24,7 @@ from ..db.session import make_engine
 from ..physics.simulate import warm_up
 from .link import RigLink
 from .runner import RunExecutor
-from .store import RunStore
+from .store import RigBusyError, RunStore
 
 log = logging.getLogger(__name__)
 HEARTBEAT_S = 1.0
@@ -51,6 +52,7 @@ class WorkerOptions:
     poll_s: float = 0.2
     max_runs: int | None = None
     seed: int = 1
+    standby: bool = False  # wait for a busy rig instead of refusing to start
 
 
 def spec_from_snapshot(snapshot: dict, *, seed: int = 1):
@@ -71,7 +73,7 @@ class Worker:
             raise WorkerConfigError(
                 f"the database schema is {cur or 'empty'}, this worker knows {head}: run "
                 "`valverig db upgrade` once, from one place, with the matching version")
-        self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{opts.rig}"
+        self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{opts.rig}:{uuid.uuid4().hex[:6]}"
         self.store = RunStore(self.engine, worker_id=self.worker_id, lease_s=opts.lease_s)
         self.runs_done = 0
         self._local = threading.local()
@@ -96,7 +98,8 @@ class Worker:
         last_reap = 0.0
         while not self.stop.wait(HEARTBEAT_S):
             try:
-                self.store.heartbeat(self.opts.rig)
+                if self.registered:
+                    self.store.heartbeat(self.opts.rig)
                 if time.monotonic() - last_reap >= REAP_S:
                     last_reap = time.monotonic()
                     for rid in self.store.reap_expired():
@@ -106,7 +109,14 @@ class Worker:
 
     def open(self) -> None:
         o = self.opts
-        self.store.register_rig(o.rig)
+        self.registered = False
+        try:
+            self.store.register_rig(o.rig)
+            self.registered = True
+        except RigBusyError:
+            if not o.standby:
+                raise
+            log.info("rig %s is busy: standing by", o.rig)
         warm_up()  # compile before the first run, so the first sample is not late
         if o.simulated:
             from ..bus.simnode import SimulatedRigNode
@@ -127,6 +137,14 @@ class Worker:
             while not self.stop.is_set():
                 if self.opts.max_runs is not None and self.runs_done >= self.opts.max_runs:
                     break
+                if not self.registered:
+                    try:
+                        self.store.register_rig(self.opts.rig)
+                        self.registered = True
+                        log.info("rig %s: taking over", self.opts.rig)
+                    except RigBusyError:
+                        self.stop.wait(1.0)
+                        continue
                 claimed = self.store.claim_next(self.opts.rig)
                 if claimed is None:
                     self.stop.wait(self.opts.poll_s)
@@ -164,7 +182,8 @@ class Worker:
 
     def close(self) -> None:
         try:
-            self.store.release_rig(self.opts.rig)
+            if getattr(self, "registered", False):
+                self.store.release_rig(self.opts.rig)
         except Exception as err:
             log.warning("could not release rig %s: %s", self.opts.rig, err)
         if self.link is not None:

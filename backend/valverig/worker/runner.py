@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import os
 import queue
 import sys
 import tempfile
@@ -56,7 +57,7 @@ WORKER_CHANNELS = (
 )
 _COLS = [TRACE_CHANNELS.index(c) for c in WORKER_CHANNELS]
 LOCKSTEP_TIMEOUT_S = 0.25  # no sample for this long in lockstep: stale
-REALTIME_STALE_PERIODS = 5
+REALTIME_STALE_S = 0.1  # no new sample for this long in real time: stale
 DEPRESSURISE_S = 2.0
 DEPRESSURISED_BAR = 2.0
 CANCEL_POLL_S = 0.05
@@ -208,11 +209,12 @@ class RunExecutor:
         # realtime: sleep to the deadline, then take the newest sample
         assert deadline is not None
         while True:
-            now = time.monotonic()
-            if now >= deadline:
+            left = deadline - time.monotonic()
+            if left <= 0:
                 break
-            if deadline - now > 0.002:
-                time.sleep(deadline - now - 0.001)
+            # sleep most of the way, then yield (never spin holding the GIL: the rig node and
+            # the bus threads need it)
+            time.sleep(left - 0.0003 if left > 0.0004 else 0)
         newest = None
         while True:
             try:
@@ -245,7 +247,10 @@ class RunExecutor:
         channels = list(WORKER_CHANNELS)
         units = {c: TRACE_UNITS[c] for c in channels}
         writer = sink.trace_writer(run_id, channels, units)
-        tmp = Path(record_dir or tempfile.gettempdir()) / f"valverig-run-{run_id}.blf"
+        fd, tmp_name = tempfile.mkstemp(prefix=f"valverig-run-{run_id}-", suffix=".blf",
+                                        dir=record_dir)
+        os.close(fd)
+        tmp = Path(tmp_name)
         self.link.drain()
         self.link.start_recording(tmp)
         watch = _Watch(sink, run_id, self.cancel_check)
@@ -283,6 +288,7 @@ class RunExecutor:
             if self.node is not None:
                 self.node.load(spec)
             s0 = self._first(prep)
+            last = s0
             self._fill(m, s0, run_rad)
             controller_init(cs, m, p, m[M_TORQUE])
             t0 = time.monotonic()
@@ -291,19 +297,19 @@ class RunExecutor:
                 try:
                     s = self._wait_sample(k + 1, deadline)
                 except _NoSampleError:
-                    if k > REALTIME_STALE_PERIODS:
-                        raise AbortError("stale measurements: no new sample from the rig") from None
-                    s = s0
+                    s = last  # the rig's clock and ours drift: a period may bring no frame
                 if self.pacing == "realtime":
                     starts.append(time.monotonic())
-                    if samples and (s.counter - self._last_counter) & 0xFFFF == 0:
+                    if (s.counter - self._last_counter) & 0xFFFF == 0:
                         self._stale += 1
-                        if self._stale >= REALTIME_STALE_PERIODS:
-                            raise AbortError("stale measurements: the sample counter stopped at "
-                                          f"{s.counter}")
+                        if self._stale * tc >= REALTIME_STALE_S:
+                            raise AbortError(
+                                "stale measurements: no new sample from the rig for "
+                                f"{self._stale} periods (counter {s.counter})")
                     else:
                         self._stale = 0
                 self._last_counter = s.counter
+                last = s
                 self._check_link()
                 self._fill(m, s, run_rad)
                 a_ref = control_period(k, p, *prep.prof, *prep.seg, m, cs, o, loop, metrics,

@@ -6,10 +6,12 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Response, status
 
+from valverig.api.audit_trail import AuditDep
 from valverig.api.deps import IfMatchDep, SessionDep, etag
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.common import Page, RetireRequest
 from valverig.api.schemas.devices import DeviceCreate, DevicePublic, DeviceUpdate
+from valverig.api.security import require
 from valverig.db import devices as svc
 
 router = APIRouter(prefix="/devices", tags=["devices"], route_class=StrictJSONRoute)
@@ -19,7 +21,7 @@ def _fields(body: DeviceCreate) -> dict:
     return body.model_dump(exclude={"simulation"})
 
 
-@router.get("", response_model=Page[DevicePublic])
+@router.get("", response_model=Page[DevicePublic], dependencies=[require("viewer")])
 def list_devices(session: SessionDep, include_retired: bool = False,
                  limit: Annotated[int, Query(ge=1, le=500)] = 50,
                  offset: Annotated[int, Query(ge=0)] = 0) -> Page[DevicePublic]:
@@ -29,23 +31,26 @@ def list_devices(session: SessionDep, include_retired: bool = False,
                 offset=offset)
 
 
-@router.post("", status_code=status.HTTP_201_CREATED, response_model=DevicePublic)
-def create_device(body: DeviceCreate, session: SessionDep, response: Response) -> DevicePublic:
+@router.post("", status_code=status.HTTP_201_CREATED, response_model=DevicePublic,
+             dependencies=[require("technician")])
+def create_device(body: DeviceCreate, session: SessionDep, response: Response,
+                  audit: AuditDep) -> DevicePublic:
     """409 when the serial exists."""
     row = svc.create(session, simulation=body.simulation, **_fields(body))
+    audit.target("devices", row.id, serial=row.serial)
     response.headers["ETag"] = etag(row.revision)
     response.headers["Location"] = f"/api/v1/devices/{row.id}"
     return DevicePublic.model_validate(row)
 
 
-@router.get("/{device_id}", response_model=DevicePublic)
+@router.get("/{device_id}", response_model=DevicePublic, dependencies=[require("viewer")])
 def get_device(device_id: int, session: SessionDep, response: Response) -> DevicePublic:
     row = svc.get(session, device_id)
     response.headers["ETag"] = etag(row.revision)
     return DevicePublic.model_validate(row)
 
 
-@router.put("/{device_id}", response_model=DevicePublic)
+@router.put("/{device_id}", response_model=DevicePublic, dependencies=[require("technician")])
 def replace_device(device_id: int, body: DeviceUpdate, session: SessionDep,
                    if_match: IfMatchDep, response: Response) -> DevicePublic:
     """Replace the fields (archived runs keep their snapshot); ``If-Match`` a revision."""
@@ -55,7 +60,8 @@ def replace_device(device_id: int, body: DeviceUpdate, session: SessionDep,
     return DevicePublic.model_validate(row)
 
 
-@router.post("/{device_id}/retire", response_model=DevicePublic)
+@router.post("/{device_id}/retire", response_model=DevicePublic,
+             dependencies=[require("technician")])
 def retire_device(device_id: int, session: SessionDep,
                   body: RetireRequest | None = None) -> DevicePublic:
     """Hide from lists (``retired: false`` restores); nothing is deleted."""

@@ -9,13 +9,14 @@ from fastapi.responses import JSONResponse
 from sqlalchemy import text
 
 from valverig.api.routing import StrictJSONRoute
+from valverig.api.security import PUBLIC
 from valverig.db import migrate
 from valverig.version import SOFTWARE_VERSION
 
 router = APIRouter(tags=["health"], route_class=StrictJSONRoute)
 
 
-@router.get("/health")
+@router.get("/health", dependencies=[PUBLIC])
 def health(request: Request) -> JSONResponse:
     """``status`` ok/degraded, database reachability, software and schema version (head of the
     code's migrations and the database's current revision)."""

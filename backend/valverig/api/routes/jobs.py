@@ -7,12 +7,14 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Response, status
 from sqlalchemy.orm import Session
 
+from valverig.api.audit_trail import AuditDep
 from valverig.api.deps import IfMatchDep, SessionDep, SettingsDep, etag
 from valverig.api.routes.runs import run_public
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.common import Page, RetireRequest
 from valverig.api.schemas.jobs import JobCreate, JobPublic, JobUpdate
 from valverig.api.schemas.runs import RunCreate, RunPublic
+from valverig.api.security import CurrentPrincipal, require
 from valverig.criteria import Criteria
 from valverig.db import jobs as svc
 from valverig.db import runs as runs_svc
@@ -34,7 +36,7 @@ def job_public(session: Session, row: Job) -> JobPublic:
     })
 
 
-@router.get("", response_model=Page[JobPublic])
+@router.get("", response_model=Page[JobPublic], dependencies=[require("viewer")])
 def list_jobs(session: SessionDep, include_retired: bool = False,
               limit: Annotated[int, Query(ge=1, le=500)] = 50,
               offset: Annotated[int, Query(ge=0)] = 0) -> Page[JobPublic]:
@@ -44,22 +46,25 @@ def list_jobs(session: SessionDep, include_retired: bool = False,
                 offset=offset)
 
 
-@router.post("", status_code=status.HTTP_201_CREATED, response_model=JobPublic)
-def create_job(body: JobCreate, session: SessionDep, response: Response) -> JobPublic:
+@router.post("", status_code=status.HTTP_201_CREATED, response_model=JobPublic,
+             dependencies=[require("technician")])
+def create_job(body: JobCreate, session: SessionDep, response: Response,
+               audit: AuditDep) -> JobPublic:
     row = svc.create(session, **dict(body))
+    audit.target("jobs", row.id)
     response.headers["ETag"] = etag(row.revision)
     response.headers["Location"] = f"/api/v1/jobs/{row.id}"
     return job_public(session, row)
 
 
-@router.get("/{job_id}", response_model=JobPublic)
+@router.get("/{job_id}", response_model=JobPublic, dependencies=[require("viewer")])
 def get_job(job_id: int, session: SessionDep, response: Response) -> JobPublic:
     row = svc.get(session, job_id)
     response.headers["ETag"] = etag(row.revision)
     return job_public(session, row)
 
 
-@router.put("/{job_id}", response_model=JobPublic)
+@router.put("/{job_id}", response_model=JobPublic, dependencies=[require("technician")])
 def replace_job(job_id: int, body: JobUpdate, session: SessionDep, if_match: IfMatchDep,
                 response: Response) -> JobPublic:
     """Replace the job's fields; runs already queued keep their snapshot."""
@@ -68,19 +73,22 @@ def replace_job(job_id: int, body: JobUpdate, session: SessionDep, if_match: IfM
     return job_public(session, row)
 
 
-@router.post("/{job_id}/retire", response_model=JobPublic)
+@router.post("/{job_id}/retire", response_model=JobPublic, dependencies=[require("technician")])
 def retire_job(job_id: int, session: SessionDep,
                body: RetireRequest | None = None) -> JobPublic:
     """Hide from lists (``retired: false`` restores); nothing is deleted."""
     return job_public(session, svc.set_retired(session, job_id, (body or RetireRequest()).retired))
 
 
-@router.post("/{job_id}/runs", status_code=status.HTTP_202_ACCEPTED, response_model=RunPublic)
+@router.post("/{job_id}/runs", status_code=status.HTTP_202_ACCEPTED, response_model=RunPublic,
+             dependencies=[require("technician")])
 def queue_run(job_id: int, session: SessionDep, settings: SettingsDep, response: Response,
+              principal: CurrentPrincipal, audit: AuditDep,
               body: RunCreate | None = None) -> RunPublic:
     """Queue a run with its snapshot (202). Without ``rig``: the only registered rig, else 422
     naming the choices; 422 with the pressure needed when the rig cannot reach the profile."""
     run = runs_svc.queue(session, job_id=job_id, rig_name=(body or RunCreate()).rig,
-                         control_rate_hz=settings.control_rate_hz)
+                         control_rate_hz=settings.control_rate_hz, operator=principal.name)
+    audit.target("runs", run.id, job_id=job_id, rig=run.rig.name)
     response.headers["Location"] = f"/api/v1/runs/{run.id}"
     return run_public(run)

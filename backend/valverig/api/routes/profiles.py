@@ -7,6 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Query, Request, Response, status
 from fastapi.responses import PlainTextResponse
 
+from valverig.api.audit_trail import AuditDep
 from valverig.api.deps import IfMatchDep, SessionDep, etag
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.common import Page, RetireRequest
@@ -17,6 +18,7 @@ from valverig.api.schemas.profiles import (
     ProfileSummary,
     ProfileUpdate,
 )
+from valverig.api.security import require
 from valverig.db import profiles as svc
 from valverig.db.errors import InvalidError, TooLargeError
 from valverig.db.models import Profile
@@ -59,7 +61,7 @@ def _build(body: ProfileCreate | ProfileUpdate, name: str) -> TorqueProfile:
     )
 
 
-@router.get("", response_model=Page[ProfileSummary])
+@router.get("", response_model=Page[ProfileSummary], dependencies=[require("viewer")])
 def list_profiles(
     session: SessionDep,
     include_retired: bool = False,
@@ -75,11 +77,13 @@ def list_profiles(
                 offset=offset)
 
 
-@router.post("", status_code=status.HTTP_201_CREATED, response_model=ProfilePublic)
-def create_profile(body: ProfileCreate, session: SessionDep, response: Response
-                   ) -> ProfilePublic:
+@router.post("", status_code=status.HTTP_201_CREATED, response_model=ProfilePublic,
+             dependencies=[require("technician")])
+def create_profile(body: ProfileCreate, session: SessionDep, response: Response,
+                   audit: AuditDep) -> ProfilePublic:
     """Version 1 of a new profile name (409 if the name exists: PUT makes new versions)."""
     row = svc.create(session, profile=_build(body, body.name))
+    audit.target("profiles", row.id, name=row.name, version=row.version)
     response.headers["ETag"] = etag(row.version)
     response.headers["Location"] = f"/api/v1/profiles/{row.id}"
     return public(row, True)
@@ -115,10 +119,12 @@ async def _csv_text(request: Request) -> str:
                                            "properties": {"file": {"type": "string",
                                                                    "format": "binary"}}}},
     }}},
+    dependencies=[require("technician")],
 )
 def import_profile(
     session: SessionDep,
     response: Response,
+    audit: AuditDep,
     text: Annotated[str, Depends(_csv_text)],
     name: Annotated[str, Query(min_length=1, max_length=200)],
     description: Annotated[str, Query(max_length=2000)] = "",
@@ -143,33 +149,39 @@ def import_profile(
                               source="csv")
     else:
         row = svc.create(session, profile=profile, source="csv")
+    audit.target("profiles", row.id, name=row.name, version=row.version)
     response.headers["ETag"] = etag(row.version)
     response.headers["Location"] = f"/api/v1/profiles/{row.id}"
     return public(row, True)
 
 
-@router.get("/{profile_id}", response_model=ProfilePublic)
+@router.get("/{profile_id}", response_model=ProfilePublic, dependencies=[require("viewer")])
 def get_profile(profile_id: int, session: SessionDep, response: Response) -> ProfilePublic:
     row = svc.get(session, profile_id)
     response.headers["ETag"] = etag(row.version)
     return public(row, svc.is_latest(session, row))
 
 
-@router.put("/{profile_id}", status_code=status.HTTP_201_CREATED, response_model=ProfilePublic)
+@router.put("/{profile_id}", status_code=status.HTTP_201_CREATED, response_model=ProfilePublic,
+            dependencies=[require("technician")])
 def new_profile_version(profile_id: int, body: ProfileUpdate, session: SessionDep,
-                        if_match: IfMatchDep, response: Response) -> ProfilePublic:
+                        if_match: IfMatchDep, response: Response,
+                        audit: AuditDep) -> ProfilePublic:
     """Version n+1 under the same name (201, new id); ``If-Match`` with the version the edit
     started from answers 409 when that is no longer the latest."""
     base = svc.get(session, profile_id, with_curves=False)
     row = svc.new_version(session, base_id=profile_id, profile=_build(body, body.name or base.name),
                           if_match=if_match)
+    audit.target("profiles", row.id, name=row.name, version=row.version,
+                 previous_id=profile_id)
     response.headers["ETag"] = etag(row.version)
     response.headers["Location"] = f"/api/v1/profiles/{row.id}"
     return public(row, True)
 
 
 @router.get("/{profile_id}/csv", response_class=PlainTextResponse,
-            responses={200: {"content": {"text/csv": {}}}})
+            responses={200: {"content": {"text/csv": {}}}},
+            dependencies=[require("viewer")])
 def profile_csv(profile_id: int, session: SessionDep) -> PlainTextResponse:
     row = svc.get(session, profile_id)
     filename = f"{row.name}-v{row.version}.csv".replace('"', "")
@@ -179,7 +191,8 @@ def profile_csv(profile_id: int, session: SessionDep) -> PlainTextResponse:
     )
 
 
-@router.post("/{profile_id}/retire", response_model=ProfileSummary)
+@router.post("/{profile_id}/retire", response_model=ProfileSummary,
+             dependencies=[require("technician")])
 def retire_profile(profile_id: int, session: SessionDep,
                    body: RetireRequest | None = None) -> ProfileSummary:
     """Hide a version from lists (``retired: false`` restores it); nothing is deleted."""

@@ -10,6 +10,7 @@ from valverig.api.deps import IfMatchDep, SessionDep, etag
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.common import Page
 from valverig.api.schemas.rigs import RIG_NAME_PATTERN, RigPublic, RigPut
+from valverig.api.security import require
 from valverig.db import rigs as svc
 from valverig.db.models import Rig
 
@@ -26,14 +27,14 @@ def rig_public(row: Rig) -> RigPublic:
     })
 
 
-@router.get("", response_model=Page[RigPublic])
+@router.get("", response_model=Page[RigPublic], dependencies=[require("viewer")])
 def list_rigs(session: SessionDep, limit: Annotated[int, Query(ge=1, le=500)] = 50,
               offset: Annotated[int, Query(ge=0)] = 0) -> Page[RigPublic]:
     rows, total = svc.list_(session, limit=limit, offset=offset)
     return Page(items=[rig_public(r) for r in rows], total=total, limit=limit, offset=offset)
 
 
-@router.get("/{name}", response_model=RigPublic)
+@router.get("/{name}", response_model=RigPublic, dependencies=[require("viewer")])
 def get_rig(name: RigName, session: SessionDep, response: Response) -> RigPublic:
     row = svc.get_by_name(session, name)
     response.headers["ETag"] = etag(row.revision)
@@ -41,7 +42,8 @@ def get_rig(name: RigName, session: SessionDep, response: Response) -> RigPublic
 
 
 @router.put("/{name}", response_model=RigPublic,
-            responses={201: {"model": RigPublic, "description": "rig created"}})
+            responses={201: {"model": RigPublic, "description": "rig created"}},
+            dependencies=[require("admin")])
 def put_rig(name: RigName, body: RigPut, session: SessionDep, if_match: IfMatchDep,
             response: Response) -> RigPublic:
     """Register a rig (201) or update it (200); omitted fields keep their value."""

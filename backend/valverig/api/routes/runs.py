@@ -12,6 +12,7 @@ from valverig.api.deps import SessionDep
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.common import Page
 from valverig.api.schemas.runs import RunPublic, RunStatus, RunSummary, Verdict
+from valverig.api.security import require
 from valverig.db import runs as svc
 from valverig.db.errors import InvalidError
 from valverig.db.models import Run
@@ -65,7 +66,7 @@ def _split(values: list[str] | None, name: str, allowed: object) -> list[str] | 
     return out
 
 
-@router.get("", response_model=Page[RunSummary])
+@router.get("", response_model=Page[RunSummary], dependencies=[require("viewer")])
 def list_runs(
     session: SessionDep,
     status: Annotated[list[str] | None, Query(description="queued, running, finished, "
@@ -94,12 +95,12 @@ def list_runs(
     return Page(items=[run_summary(r) for r in rows], total=total, limit=limit, offset=offset)
 
 
-@router.get("/{run_id}", response_model=RunPublic)
+@router.get("/{run_id}", response_model=RunPublic, dependencies=[require("viewer")])
 def get_run(run_id: int, session: SessionDep) -> RunPublic:
     return run_public(svc.get(session, run_id))
 
 
-@router.post("/{run_id}/cancel", response_model=RunPublic)
+@router.post("/{run_id}/cancel", response_model=RunPublic, dependencies=[require("technician")])
 def cancel_run(run_id: int, session: SessionDep) -> RunPublic:
     """A queued run becomes cancelled; a running one gets ``cancel_requested`` (its worker
     stops it safely); 409 for a run that has ended."""

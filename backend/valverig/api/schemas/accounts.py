@@ -1,0 +1,104 @@
+"""Accounts: users, tokens, sign-in answers, the audit trail. Nothing here carries a
+password or a stored hash; a token's value appears once, in :class:`TokenCreated` and
+:class:`LoginToken`."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import Field, SecretStr
+
+from valverig.auth.passwords import MAX_LENGTH, MIN_LENGTH
+from valverig.auth.roles import Role
+from valverig.db.accounts import MAX_TOKEN_DAYS, USER_NAME_PATTERN
+
+from .common import PublicModel, StrictModel, UtcDatetime
+
+UserName = Annotated[str, Field(pattern=USER_NAME_PATTERN, examples=["jdoe"])]
+Password = Annotated[SecretStr, Field(min_length=MIN_LENGTH, max_length=MAX_LENGTH)]
+
+
+class UserCreate(StrictModel):
+    name: UserName
+    role: Role
+    password: Password
+
+
+class UserUpdate(StrictModel):
+    role: Role | None = None
+    disabled: bool | None = None
+    password: Password | None = None
+
+
+class UserPublic(PublicModel):
+    id: int
+    name: str
+    role: Role
+    disabled: bool
+    created_at: UtcDatetime
+    updated_at: UtcDatetime
+
+
+class LoginToken(PublicModel):
+    access_token: str
+    token_type: Literal["bearer"] = "bearer"
+    expires_at: UtcDatetime
+
+
+class SessionSignIn(StrictModel):
+    username: str = Field(min_length=1, max_length=200)
+    password: SecretStr = Field(min_length=1, max_length=MAX_LENGTH)
+
+
+class Me(PublicModel):
+    id: int | None
+    name: str
+    role: Role = Field(description="the role this request acts with")
+    user_role: Role = Field(description="the user's own role (a token may carry less)")
+    via: Literal["token", "session"]
+    token_id: int | None = None
+
+
+class SessionPublic(PublicModel):
+    user: Me
+    expires_at: UtcDatetime
+    csrf_token: str = Field(description="echo in the X-CSRF-Token header of every write "
+                                        "(also in the valverig_csrf cookie)")
+
+
+class TokenCreate(StrictModel):
+    name: str = Field(min_length=1, max_length=200, examples=["acceptance-script"])
+    role: Role | None = Field(None, description="at most the creator's role; default: theirs")
+    expires_days: float = Field(90.0, gt=0, le=MAX_TOKEN_DAYS)
+    user: UserName | None = Field(None, description="admins: create it for another user")
+
+
+class TokenPublic(PublicModel):
+    id: int
+    name: str
+    kind: Literal["api", "login"]
+    role: Role
+    user: str
+    prefix: str = Field(description="the token's first characters, to tell tokens apart")
+    created_at: UtcDatetime
+    expires_at: UtcDatetime
+    revoked_at: UtcDatetime | None
+    last_used_at: UtcDatetime | None
+    active: bool
+
+
+class TokenCreated(TokenPublic):
+    token: str = Field(description="shown once; only its hash is stored")
+
+
+class AuditEntryPublic(PublicModel):
+    id: int
+    at: UtcDatetime
+    user_id: int | None
+    actor: str
+    via: str
+    action: str
+    target_type: str
+    target_id: str | None
+    client_address: str | None
+    details: dict[str, Any] | None

@@ -1,0 +1,4 @@
+"""The control worker: run store (claim, leases, results), trace writer, reaper, runner.
+
+Submodules are imported where they are used; this package imports nothing on its own.
+"""

@@ -1,0 +1,91 @@
+"""The control worker: a nominal job through the database, the worker, CAN and the simulated
+rig node in lockstep (goal: >= 5x faster than real time, 10x stretch), and the real-time loop
+at 1 kHz for 60 s (goal: p99 period error < 0.3 ms; p99.9, max and overruns reported).
+
+    .venv/bin/python bench/bench_worker.py [--realtime-s 60]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+from _common import write
+from valverig import demo
+from valverig.db import runs as runs_svc
+from valverig.db.migrate import upgrade
+from valverig.db.models import Job, Run
+from valverig.db.session import make_engine, make_sessionmaker, transaction
+from valverig.worker.process import Worker, WorkerOptions
+
+
+def _db(path: str):
+    url = f"sqlite:///{path}"
+    eng = make_engine(url)
+    upgrade(eng)
+    sm = make_sessionmaker(eng)
+    with transaction(sm) as s:
+        demo.seed(s)
+    return url, sm
+
+
+def lockstep(tmp: str) -> dict:
+    url, sm = _db(os.path.join(tmp, "lockstep.db"))
+    with transaction(sm) as s:
+        run_id = runs_svc.queue(s, job_id=1, rig_name="sim-1", control_rate_hz=500.0).id
+    w = Worker(WorkerOptions(rig="sim-1", database_url=url, pacing="lockstep", max_runs=1))
+    w.open()
+    t0 = time.perf_counter()
+    w.serve_forever()
+    wall = time.perf_counter() - t0
+    with sm() as s:
+        run = s.get(Run, run_id)
+        assert run.status == "finished", run.abort_reason
+        duration = run.snapshot["sequence"]["duration_s"]
+    x = duration / wall
+    return {"figure": "nominal job through DB, worker, CAN, simulated node, lockstep",
+            "value": f"{wall:.2f} s for {duration:.2f} s = {x:.1f}x real time",
+            "goal": ">= 5x (10x stretch)", "met": x >= 5.0, "wall_s": wall}
+
+
+def realtime(tmp: str, seconds: float) -> list[dict]:
+    url, sm = _db(os.path.join(tmp, "realtime.db"))
+    with transaction(sm) as s:
+        job = s.get(Job, 1)
+        job.sequence = [{"type": "hold", "duration_s": seconds}]
+        job.controller_overrides = {"rate_hz": 1000.0}
+    with transaction(sm) as s:
+        run_id = runs_svc.queue(s, job_id=1, rig_name="sim-1", control_rate_hz=1000.0).id
+    w = Worker(WorkerOptions(rig="sim-1", database_url=url, pacing="realtime", max_runs=1))
+    w.open()
+    w.serve_forever()
+    with sm() as s:
+        run = s.get(Run, run_id)
+        st = run.loop_timing or {}
+        status = run.status
+    return [
+        {"figure": f"real-time loop at 1 kHz for {seconds:g} s: p99 period error",
+         "value": f"{st.get('error_p99_ms', float('nan')):.3f} ms ({status})",
+         "goal": "< 0.3 ms", "met": st.get("error_p99_ms", 1e9) < 0.3},
+        {"figure": "real-time loop: p50 / p99.9 / max period error, overruns",
+         "value": f"{st.get('error_p50_ms', float('nan')):.3f} / "
+                  f"{st.get('error_p999_ms', float('nan')):.3f} / "
+                  f"{st.get('error_max_ms', float('nan')):.2f} ms, {st.get('overruns')} overruns",
+         "goal": "reported", "met": True},
+    ]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--realtime-s", type=float, default=60.0)
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        rows = [lockstep(tmp)]
+        rows += realtime(tmp, args.realtime_s)
+    write("worker", rows)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,98 @@
+"""`valverig serve`: migrates, seeds, serves, and supervises an embedded worker child process
+for sim-1 (restarted when it dies, stopped with the service)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import httpx
+import pytest
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _children(pid: int) -> list[int]:
+    out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True)
+    return [int(x) for x in out.stdout.split()]
+
+
+def _wait(pred, timeout: float, what: str):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(0.25)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.fixture
+def served(tmp_path):
+    port = _free_port()
+    env = {**os.environ, "VALVERIG_DATABASE_URL": f"sqlite:///{tmp_path / 'v.db'}",
+           "VALVERIG_ADMIN_PASSWORD": "serve-test-password", "VALVERIG_SIM_PACING": "lockstep"}
+    log = (tmp_path / "serve.log").open("wb")
+    proc = subprocess.Popen([sys.executable, "-m", "valverig.cli", "serve", "--port", str(port)],
+                            env=env, stdout=log, stderr=subprocess.STDOUT)
+    base = f"http://127.0.0.1:{port}/api/v1"
+
+    def up():
+        try:
+            return httpx.get(f"{base}/health", timeout=1).status_code == 200
+        except httpx.HTTPError:
+            return False
+
+    try:
+        _wait(up, 60, "the service")
+        tok = httpx.post(f"{base}/auth/token", data={"username": "admin",
+                                                     "password": "serve-test-password"})
+        assert tok.status_code == 200, tok.text
+        headers = {"Authorization": f"Bearer {tok.json()['access_token']}"}
+        yield proc, httpx.Client(base_url=base, headers=headers, timeout=10), tmp_path
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def _run_to_end(c: httpx.Client) -> dict:
+    r = c.post("/jobs/1/runs", json={})
+    assert r.status_code == 202, r.text
+    rid = r.json()["id"]
+
+    def done():
+        run = c.get(f"/runs/{rid}").json()
+        return run if run["status"] in ("finished", "aborted", "cancelled") else None
+
+    return _wait(done, 120, f"run {rid}")
+
+
+def test_serve_runs_the_demo_job_on_its_embedded_worker_and_restarts_it(served):
+    proc, c, _ = served
+    run = _run_to_end(c)
+    assert run["status"] == "finished", run.get("abort_reason")
+    assert run["verdict"] == "pass"
+    (child,) = _wait(lambda: _children(proc.pid), 30, "the embedded worker")
+    os.kill(child, signal.SIGKILL)  # the worker dies ...
+    new = _wait(lambda: [p for p in _children(proc.pid) if p != child], 30, "a restart")
+    assert new  # ... and is started again
+    run = _run_to_end(c)
+    assert run["status"] == "finished", run.get("abort_reason")
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=30)
+    assert _children(proc.pid) == []
+    for pid in new:  # the worker stopped with the service
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
