@@ -72,6 +72,11 @@ def test_every_run_ends_depressurised_through_the_safe_valves(rig):
     cmds = _commands(sink.artifacts["can.blf"])
     assert cmds[-1][1].mode == Mode.DEPRESSURISE
     assert node.mode == Mode.DEPRESSURISE
+    # the depressurise phase has its own trace, down to low pressure
+    lines = sink.artifacts["depressurise.csv"].decode().splitlines()
+    assert lines[0].startswith("time_s,") and len(lines) > 10
+    last = [float(v) for v in lines[-1].split(",")]
+    assert max(last[2:]) < 2.0
 
 
 @pytest.mark.parametrize(

@@ -238,6 +238,24 @@ def measured_trace_row(tr, t, a_ref, m, o, p) -> None:
 
 
 @njit(nogil=True, cache=True)
+def worker_period(k, p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs, ndirs, io, m,
+                  cs, o, loop, metrics, strokes, block, row) -> float:
+    """The control worker's period in one compiled call: the rig's measurements ``io``
+    (opening angle [deg], shaft torque [N·m], cap, annulus and source pressures [bar]) into
+    ``m``, :func:`control_period`, and the trace row ``block[row]``."""
+    m[M_ALPHA] = angle_in_rad(io[0], p.run)
+    m[M_TORQUE] = io[1]
+    m[M_PCAP] = io[2] * BAR
+    m[M_PANN] = io[3] * BAR
+    m[M_PS] = io[4] * BAR
+    m[M_PN] = io[4] * BAR
+    a_ref = control_period(k, p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs,
+                           ndirs, m, cs, o, loop, metrics, strokes, False)
+    measured_trace_row(block[row], k * p.Tc, a_ref, m, o, p)
+    return a_ref
+
+
+@njit(nogil=True, cache=True)
 def run_sequence(p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs, ndirs, n_ctrl,
                  rng, trace, record, metrics, strokes, x, d) -> None:
     """Simulate one run over the expanded sequence (angles a0s/a1s in rad of α)."""

@@ -38,10 +38,9 @@ from ..physics.simulate import (
     TRACE_UNITS,
     RunSpec,
     close_strokes,
-    control_period,
-    measured_trace_row,
     new_loop_state,
     prepare,
+    worker_period,
 )
 from ..physics.state import M_ALPHA, M_PANN, M_PCAP, M_PN, M_PS, M_TORQUE, NM
 from ..physics.units import BAR, DEG
@@ -61,6 +60,7 @@ REALTIME_STALE_S = 0.1  # no new sample for this long in real time: stale
 DEPRESSURISE_S = 2.0
 DEPRESSURISED_BAR = 2.0
 CANCEL_POLL_S = 0.05
+FIRST_SAMPLE_S = 20.0
 LEASE_RENEW_S = 1.0
 
 
@@ -259,6 +259,7 @@ class RunExecutor:
         cs = np.zeros(NC)
         o = np.zeros(NO)
         m = np.zeros(NM)
+        io = np.zeros(5)
         loop = np.zeros(NL)
         new_loop_state(loop)
         metrics = np.zeros(NMT)
@@ -280,7 +281,7 @@ class RunExecutor:
         try:
             # the writer and lease threads must not hold the GIL for the default 5 ms while the
             # loop waits for a frame
-            sys.setswitchinterval(0.0005)
+            sys.setswitchinterval(0.0005 if self.pacing == "lockstep" else 0.0001)
             if self.pacing == "realtime":
                 gc.collect()
                 gc.freeze()
@@ -311,9 +312,10 @@ class RunExecutor:
                 self._last_counter = s.counter
                 last = s
                 self._check_link()
-                self._fill(m, s, run_rad)
-                a_ref = control_period(k, p, *prep.prof, *prep.seg, m, cs, o, loop, metrics,
-                                       strokes, False)
+                io[0], io[1], io[2], io[3], io[4] = (s.angle_deg, s.torque_nm, s.cap_bar,
+                                                     s.annulus_bar, s.source_bar)
+                a_ref = worker_period(k, p, *prep.prof, *prep.seg, io, m, cs, o, loop, metrics,
+                                      strokes, block, n_block)
                 setpoint_deg = angle_out_deg(a_ref, run_rad)
                 self.link.send(self.link.codec.command(
                     pressure_ref_bar=o[O_PREF] / BAR, valve_command=o[O_I],
@@ -325,7 +327,6 @@ class RunExecutor:
                     ramp=kinds[int(loop[0])] == 1, torque_error_nm=o[O_MREF] - o[O_MFEED])
                 if reason:
                     raise AbortError(reason)
-                measured_trace_row(block[n_block], k * tc, a_ref, m, o, p)
                 n_block += 1
                 samples += 1
                 if n_block == block.shape[0]:
@@ -356,7 +357,7 @@ class RunExecutor:
                                                                     strict=True)})
         # every run ends with a depressurise phase (pump unloaded, relief vented)
         log.debug("run %s loop done in %.2f s", run_id, time.perf_counter() - t_wall)
-        self._depressurise(a_ref / DEG + half, status == "finished")
+        depress_csv = self._depressurise(a_ref / DEG + half, status == "finished")
         log.debug("run %s depressurised at %.2f s", run_id, time.perf_counter() - t_wall)
         watch.stop.set()
         wthread.join(timeout=2.0)
@@ -368,6 +369,7 @@ class RunExecutor:
             writer_error = err
         self.link.stop_recording()
         try:
+            sink.store_artifact(run_id, "depressurise.csv", depress_csv.encode(), "text/csv")
             sink.store_artifact(run_id, "can.blf", tmp.read_bytes(), "application/octet-stream")
         except OSError as err:
             log.error("CAN log of run %s lost: %s", run_id, err)
@@ -394,7 +396,8 @@ class RunExecutor:
             raise AbortError("stale measurements: the rig sends no samples") from None
 
     def _wait_first(self) -> Sample:
-        end = time.monotonic() + 2.0
+        # arming: a real rig answers at once; a simulated one may compile its plant first
+        end = time.monotonic() + FIRST_SAMPLE_S
         while True:
             s = self.link.samples.get(timeout=max(0.0, end - time.monotonic()))
             if s.counter == 0:
@@ -416,24 +419,34 @@ class RunExecutor:
         m[M_PS] = s.source_bar * BAR
         m[M_PN] = s.source_bar * BAR
 
-    def _depressurise(self, setpoint_deg: float, clean: bool) -> None:
-        """Vent the rig: depressurise mode until the pressures are low (or a time limit)."""
+    def _depressurise(self, setpoint_deg: float, clean: bool) -> str:
+        """Vent the rig: depressurise mode until the pressures are low (or a time limit).
+        Returns the phase's own trace as CSV (it is not part of the sequence's trace)."""
         end = time.monotonic() + DEPRESSURISE_S
+        t0 = time.monotonic()
         k = 0
         mode = Mode.DEPRESSURISE if clean else Mode.SAFE
+        rows = ["time_s,angle_deg,pressure_cap_bar,pressure_annulus_bar,source_pressure_bar"]
         while time.monotonic() < end:
-            self.link.send(self.link.codec.command(
-                pressure_ref_bar=0.0, valve_command=0.0, positioner_setpoint_deg=setpoint_deg,
-                distributor=int(Distributor.FLOAT), mode=int(mode), counter=k))
+            try:
+                self.link.send(self.link.codec.command(
+                    pressure_ref_bar=0.0, valve_command=0.0,
+                    positioner_setpoint_deg=setpoint_deg,
+                    distributor=int(Distributor.FLOAT), mode=int(mode), counter=k))
+            except Exception as err:  # keep trying until the time limit
+                log.error("depressurise command failed: %s", err)
             k += 1
             try:
                 s = self.link.samples.get(timeout=0.05)
             except queue.Empty:
                 continue
+            rows.append(f"{time.monotonic() - t0:.4f},{s.angle_deg:.4f},{s.cap_bar:.2f},"
+                        f"{s.annulus_bar:.2f},{s.source_bar:.2f}")
             if max(s.cap_bar, s.annulus_bar, s.source_bar) < DEPRESSURISED_BAR:
                 break
             if self.pacing == "realtime":
                 time.sleep(0.01)
+        return "\n".join(rows) + "\n"
 
 
 class _NoSampleError(Exception):
