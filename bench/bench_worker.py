@@ -77,6 +77,73 @@ def realtime(tmp: str, seconds: float) -> list[dict]:
     ]
 
 
+def sse_latency(tmp: str, seconds: float = 15.0) -> dict:
+    """Sample time to receipt by an SSE client, a real-time run served by the real app."""
+    import datetime as dt
+    import json
+    import socket
+    import threading
+
+    import httpx
+    import uvicorn
+
+    from valverig.api.app import create_app
+    from valverig.config import Settings
+    from valverig.db import accounts
+
+    url, sm = _db(os.path.join(tmp, "sse.db"))
+    with transaction(sm) as s:
+        job = s.get(Job, 1)
+        job.sequence = [{"type": "hold", "duration_s": seconds}]
+    with transaction(sm) as s:
+        now = dt.datetime.now(dt.UTC)
+        user = accounts.create_user(s, name="bench", role="viewer", password="bench-pw-123456",
+                                    now=now)
+        _, token = accounts.create_token(s, user=user, name="bench", role="viewer",
+                                         expires_at=now + dt.timedelta(hours=1), now=now)
+    with transaction(sm) as s:
+        run_id = runs_svc.queue(s, job_id=1, rig_name="sim-1", control_rate_hz=500.0).id
+    with socket.socket() as so:
+        so.bind(("127.0.0.1", 0))
+        port = so.getsockname()[1]
+    server = uvicorn.Server(uvicorn.Config(create_app(Settings(database_url=url)),
+                                           host="127.0.0.1", port=port, log_level="warning"))
+    threading.Thread(target=server.run, daemon=True).start()
+    while not server.started:
+        time.sleep(0.05)
+    lat: list[tuple[float, float]] = []
+
+    def listen() -> None:
+        with httpx.stream("GET", f"http://127.0.0.1:{port}/api/v1/runs/{run_id}/events",
+                          headers={"Authorization": f"Bearer {token}"}, timeout=60) as r:
+            event = None
+            for line in r.iter_lines():
+                if line.startswith("event:"):
+                    event = line[6:].strip()
+                elif line.startswith("data:") and event == "samples":
+                    lat.append((time.time(), json.loads(line[5:])["channels"]["time_s"][-1]))
+                elif line.startswith("data:") and event == "status" and \
+                        json.loads(line[5:])["status"] in ("finished", "aborted", "cancelled"):
+                    return
+
+    lt = threading.Thread(target=listen, daemon=True)
+    lt.start()
+    w = Worker(WorkerOptions(rig="sim-1", database_url=url, pacing="realtime", max_runs=1))
+    w.open()
+    w.serve_forever()
+    lt.join(timeout=30)
+    server.should_exit = True
+    import numpy as np
+
+    with sm() as s:
+        t0 = (s.get(Run, run_id).loop_timing or {}).get("t0_unix_s", np.nan)
+    a = np.array([got - (t0 + t) for got, t in lat[2:]]) if len(lat) > 4 else np.array([np.nan])
+    return {"figure": "SSE latency, sample time to client receipt (real-time run)",
+            "value": f"median {np.median(a) * 1e3:.0f} ms, p95 {np.percentile(a, 95) * 1e3:.0f} ms "
+                     f"({len(a)} events)",
+            "goal": "< 500 ms", "met": bool(np.percentile(a, 95) < 0.5)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--realtime-s", type=float, default=60.0)
@@ -84,6 +151,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         rows = [lockstep(tmp)]
         rows += realtime(tmp, args.realtime_s)
+        rows.append(sse_latency(tmp))
     write("worker", rows)
 
 

@@ -1,6 +1,6 @@
 """Server-Sent Events of one run: its status and its samples while it runs.
 
-The stream polls the database (every ``poll_s``, 0.1 s: at most 10 sample events a second),
+The stream polls the database (every ``poll_s``, 0.05 s: at most 20 sample events a second),
 so it needs no worker in the service's process. Events::
 
     retry: 1000                                   (once: reconnect after 1 s)
@@ -41,7 +41,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from valverig.db import rundata
 from valverig.db.models import TERMINAL_STATUSES
 
-POLL_S = 0.1
+POLL_S = 0.05
 KEEPALIVE_S = 15.0
 RETRY_MS = 1000
 MAX_CHUNKS_PER_EVENT = 50

@@ -372,7 +372,7 @@ def _clamp(x, p, flow_control: bool, safe: bool, aux) -> None:
         x[X_PANN] = min(max(x[X_PANN], P_CAV_PA), p.P_max)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def plant_advance(x, d, p, u, n_steps, scratch) -> None:
     """Advance the plant ``n_steps`` substeps of ``p.h`` with inputs ``u`` held (ZOH).
 

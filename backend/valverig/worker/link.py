@@ -73,21 +73,31 @@ class _Listener(can.Listener):
 
 
 class _Recorder(can.Listener):
-    """BLF recording of both directions; the Notifier thread and the senders share it."""
+    """BLF recording of both directions, written by its own thread: BLF compresses in
+    blocks of many frames, which must never land on the control loop's period."""
 
     def __init__(self, path: Path) -> None:
         self._writer = can.BLFWriter(str(path))
-        self._lock = threading.Lock()
+        self._queue: queue.SimpleQueue[can.Message | None] = queue.SimpleQueue()
         self.frames = 0
+        self._thread = threading.Thread(target=self._run, name="blf-recorder", daemon=True)
+        self._thread.start()
 
     def on_message_received(self, msg: can.Message) -> None:
-        with self._lock:
+        self._queue.put(msg)
+
+    def _run(self) -> None:
+        while True:
+            msg = self._queue.get()
+            if msg is None:
+                break
             self._writer.on_message_received(msg)
             self.frames += 1
+        self._writer.stop()
 
     def stop(self) -> None:
-        with self._lock:
-            self._writer.stop()
+        self._queue.put(None)
+        self._thread.join(timeout=30.0)
 
 
 class RigLink:

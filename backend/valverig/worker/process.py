@@ -171,6 +171,7 @@ class Worker:
         out = self.executor.execute(
             claimed.run_id, spec, self.store, criteria=snap.get("criteria"),
             device_max_torque_nm=(snap.get("device") or {}).get("max_allowable_torque_nm"))
+        self.store.renew(claimed.run_id)  # a fresh lease for the last write
         self.store.finish(claimed.run_id, status=out.status, metrics=out.metrics,
                           criteria_results=out.criteria_results, verdict=out.verdict,
                           abort_reason=out.abort_reason, loop_stats=out.loop_stats)

@@ -276,6 +276,7 @@ class RunExecutor:
         a_ref = float(p["alpha_c"])
         self._last_counter = 0
         self._stale = 0
+        t0_unix: float | None = None
         old_switch = sys.getswitchinterval()
         gc_was = gc.isenabled()
         try:
@@ -293,6 +294,7 @@ class RunExecutor:
             self._fill(m, s0, run_rad)
             controller_init(cs, m, p, m[M_TORQUE])
             t0 = time.monotonic()
+            t0_unix = time.time()
             for k in range(prep.n_ctrl):
                 deadline = t0 + k * tc
                 try:
@@ -359,8 +361,6 @@ class RunExecutor:
         log.debug("run %s loop done in %.2f s", run_id, time.perf_counter() - t_wall)
         depress_csv = self._depressurise(a_ref / DEG + half, status == "finished")
         log.debug("run %s depressurised at %.2f s", run_id, time.perf_counter() - t_wall)
-        watch.stop.set()
-        wthread.join(timeout=2.0)
         close_strokes(loop, strokes)
         writer_error = None
         try:
@@ -375,6 +375,9 @@ class RunExecutor:
             log.error("CAN log of run %s lost: %s", run_id, err)
         finally:
             tmp.unlink(missing_ok=True)
+        # the lease stays renewed until the trace and the CAN log are stored
+        watch.stop.set()
+        wthread.join(timeout=2.0)
         met = metrics_from_arrays(metrics, strokes, prep.seq).to_dict()
         met.pop("time_on_stops_s", None)  # the rig does not see the actuator's stops
         results: list[dict] = []
@@ -385,6 +388,8 @@ class RunExecutor:
             results = evaluate(Criteria.model_validate(criteria), met)
             verd = verdict(results)
         stats = loop_statistics(np.array(starts), tc) if starts else None
+        if stats is not None and t0_unix is not None:
+            stats["t0_unix_s"] = t0_unix  # wall time of the sequence's t = 0
         return Outcome(status, verd, reason, met if samples else None, results, samples, stats,
                        time.perf_counter() - t_wall, self.safe_command_at)
 

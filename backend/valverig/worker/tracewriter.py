@@ -47,7 +47,7 @@ log = logging.getLogger("valverig.worker.trace")
 
 TIME = "time_s"
 CHUNK_SPAN_S = 0.1
-FLUSH_AFTER_S = 0.25
+FLUSH_AFTER_S = 0.05  # a partly filled chunk waits at most this long: live viewers stay current
 MAX_BATCH_CHUNKS = 200
 # 10 minutes at 1 kHz
 MAX_BACKLOG_SAMPLES = 600_000
