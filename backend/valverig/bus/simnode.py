@@ -17,6 +17,7 @@ sample counter, a pressure-sensor offset, a silent node.
 from __future__ import annotations
 
 import contextlib
+import random
 import threading
 import time
 from dataclasses import dataclass
@@ -65,6 +66,8 @@ class Faults:
     pressure_offset_bar: float = 0.0
     torque_offset_nm: float = 0.0
     silent: bool = False
+    drop_fraction: float = 0.0  # each measurement frame is lost with this probability
+    delay_s: float = 0.0  # measurement frames leave this late
 
 
 class SimulatedRigNode:
@@ -92,6 +95,7 @@ class SimulatedRigNode:
         self._hb_counter = 0
         self.periods = 0
         self.safe_since: float | None = None
+        self._fault_rng = random.Random(12345)
 
     # lifecycle -----------------------------------------------------------------------------
     def start(self) -> SimulatedRigNode:
@@ -174,12 +178,17 @@ class SimulatedRigNode:
         off = self.faults.pressure_offset_bar
         source = m[M_PS] if self._flow else m[M_PN]
         n = self._sample_counter
-        self._send(self._codec.motion(angle_deg=angle_out_deg(m[M_ALPHA], self._run),
-                                      torque_nm=m[M_TORQUE] + self.faults.torque_offset_nm,
-                                      sample=n))
-        self._send(self._codec.pressures(cap_bar=m[M_PCAP] / BAR + off,
-                                         annulus_bar=m[M_PANN] / BAR + off,
-                                         source_bar=source / BAR + off, sample=n))
+        if self.faults.delay_s > 0.0:
+            time.sleep(self.faults.delay_s)
+        drop = self.faults.drop_fraction
+        if not (drop > 0.0 and self._fault_rng.random() < drop):
+            self._send(self._codec.motion(angle_deg=angle_out_deg(m[M_ALPHA], self._run),
+                                          torque_nm=m[M_TORQUE] + self.faults.torque_offset_nm,
+                                          sample=n))
+        if not (drop > 0.0 and self._fault_rng.random() < drop):
+            self._send(self._codec.pressures(cap_bar=m[M_PCAP] / BAR + off,
+                                             annulus_bar=m[M_PANN] / BAR + off,
+                                             source_bar=source / BAR + off, sample=n))
 
     def _send_status(self) -> None:
         if self.faults.silent:

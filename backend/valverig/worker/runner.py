@@ -55,7 +55,9 @@ WORKER_CHANNELS = (
     "valve_command",
 )
 _COLS = [TRACE_CHANNELS.index(c) for c in WORKER_CHANNELS]
-LOCKSTEP_TIMEOUT_S = 0.25  # no sample for this long in lockstep: stale
+LOCKSTEP_TIMEOUT_S = 0.2  # no sample for this long in lockstep: stale
+LOCKSTEP_MISS_S = 0.02  # lockstep: a sample not here by then was lost; go on with the last
+MAX_COUNTER_JUMP = 50
 REALTIME_STALE_S = 0.1  # no new sample for this long in real time: stale
 DEPRESSURISE_S = 2.0
 DEPRESSURISED_BAR = 2.0
@@ -178,34 +180,29 @@ class RunExecutor:
             # the answer usually comes within ~0.2 ms: poll briefly (yielding the GIL) before
             # sleeping on the queue, which costs a thread wake-up per period
             spin_end = time.perf_counter() + 0.002
-            while time.perf_counter() < spin_end:
+            end = time.monotonic() + LOCKSTEP_MISS_S
+            while True:
                 try:
-                    s = q.get_nowait()
+                    if time.perf_counter() < spin_end:
+                        s = q.get_nowait()
+                    else:
+                        left = end - time.monotonic()
+                        if left <= 0:
+                            raise _NoSampleError
+                        s = q.get(timeout=left)
                 except queue.Empty:
-                    time.sleep(0)
+                    if time.perf_counter() < spin_end:
+                        time.sleep(0)
                     continue
                 d = (s.counter - expect) & 0xFFFF
                 if d == 0:
                     return s
                 if d < 0x8000:
+                    if d <= MAX_COUNTER_JUMP:  # frames before it were lost on the bus
+                        return s
                     raise AbortError(f"stale measurements: sample counter jumped from {expect} "
                                      f"to {s.counter}")
-            end = time.monotonic() + LOCKSTEP_TIMEOUT_S
-            while True:
-                left = end - time.monotonic()
-                if left <= 0:
-                    raise AbortError(f"stale measurements: no sample {expect} from the rig within "
-                                  f"{LOCKSTEP_TIMEOUT_S * 1e3:.0f} ms")
-                try:
-                    s = q.get(timeout=left)
-                except queue.Empty:
-                    continue
-                d = (s.counter - expect) & 0xFFFF
-                if d == 0:
-                    return s
-                if d < 0x8000:
-                    raise AbortError(f"stale measurements: sample counter jumped from {expect} to "
-                                  f"{s.counter}")
+                # an older sample arriving late: already replaced, skip it
         # realtime: sleep to the deadline, then take the newest sample
         assert deadline is not None
         while True:
@@ -291,6 +288,7 @@ class RunExecutor:
                 self.node.load(spec)
             s0 = self._first(prep)
             last = s0
+            last_rx = time.monotonic()
             self._fill(m, s0, run_rad)
             controller_init(cs, m, p, m[M_TORQUE])
             t0 = time.monotonic()
@@ -299,8 +297,15 @@ class RunExecutor:
                 deadline = t0 + k * tc
                 try:
                     s = self._wait_sample(k + 1, deadline)
+                    last_rx = time.monotonic()
                 except _NoSampleError:
-                    s = last  # the rig's clock and ours drift: a period may bring no frame
+                    # realtime: the rig's clock and ours drift, a period may bring no frame;
+                    # lockstep: the frame was lost on the bus. Go on with the last sample.
+                    s = last
+                    quiet = time.monotonic() - last_rx
+                    if self.pacing == "lockstep" and quiet >= LOCKSTEP_TIMEOUT_S:
+                        raise AbortError("stale measurements: no sample from the rig for "
+                                         f"{quiet * 1e3:.0f} ms") from None
                 if self.pacing == "realtime":
                     starts.append(time.monotonic())
                     if (s.counter - self._last_counter) & 0xFFFF == 0:

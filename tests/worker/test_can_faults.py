@@ -1,0 +1,102 @@
+"""CAN faults injected into the simulated rig node (issue 9): dropped frames, delayed frames,
+a silent node. A run completes within its criteria or aborts honestly, never a wrong verdict;
+the safe state is always commanded."""
+
+from __future__ import annotations
+
+import io
+import time
+
+import can
+import pytest
+from fakes import MemorySink
+
+from valverig.bus.codec import Codec, Command, Mode
+from valverig.bus.factory import open_bus
+from valverig.bus.simnode import SimulatedRigNode
+from valverig.physics import RunSpec
+from valverig.physics.sequence import Hold, Ramp
+from valverig.worker.link import RigLink
+from valverig.worker.runner import RunExecutor
+
+DEMO_CRITERIA = {"torque_rms_error_pct": {"max": 5.0, "marginal_above": 4.0},
+                 "torque_peak_error_pct": {"max": 15.0},
+                 "final_position_error_deg": {"max": 1.0}}
+SEQ = [Hold(duration_s=1.0), Ramp(target_deg=90.0), Hold(duration_s=2.0), Ramp(target_deg=0.0)]
+
+
+@pytest.fixture
+def rig(request):
+    channel = f"t-faults-{request.node.name}"
+    node = SimulatedRigNode(channel, pacing="lockstep").start()
+    link = RigLink(open_bus("virtual", channel))
+    yield node, link
+    link.close()
+    node.stop()
+
+
+def _safe_commands(blf: bytes) -> list[float]:
+    codec = Codec()
+    out = []
+    for msg in can.BLFReader(io.BytesIO(blf)):
+        f = codec.decode(msg)
+        if isinstance(f, Command) and f.mode == Mode.SAFE:
+            out.append(msg.timestamp)
+    return out
+
+
+def test_one_percent_dropped_frames_completes_within_its_criteria(rig):
+    node, link = rig
+    node.faults.drop_fraction = 0.01
+    sink = MemorySink()
+    out = RunExecutor(link, pacing="lockstep", node=node).execute(
+        1, RunSpec(sequence=SEQ), sink, criteria=DEMO_CRITERIA)
+    assert out.status == "finished", out.abort_reason
+    assert out.verdict == "pass"
+    assert out.metrics["torque_rms_error_pct"] < 3.0
+
+
+def test_ten_percent_dropped_frames_completes_or_aborts_stale_never_a_wrong_verdict(rig):
+    node, link = rig
+    node.faults.drop_fraction = 0.10
+    sink = MemorySink()
+    out = RunExecutor(link, pacing="lockstep", node=node).execute(
+        2, RunSpec(sequence=SEQ), sink, criteria=DEMO_CRITERIA)
+    if out.status == "aborted":
+        assert "stale measurements" in out.abort_reason
+        assert out.verdict is None
+    else:
+        assert out.status == "finished"
+        # the verdict is what the measured metrics say, judged like any run
+        rms = out.metrics["torque_rms_error_pct"]
+        assert (out.verdict == "pass") == (rms <= 4.0 and out.metrics[
+            "torque_peak_error_pct"] <= 15.0 and out.metrics["final_position_error_deg"] <= 1.0)
+
+
+def test_delayed_frames_complete(rig):
+    node, link = rig
+    node.faults.delay_s = 0.005
+    sink = MemorySink()
+    out = RunExecutor(link, pacing="lockstep", node=node).execute(
+        3, RunSpec(sequence=[Hold(duration_s=0.5), Ramp(target_deg=20.0)]), sink)
+    assert out.status == "finished", out.abort_reason
+
+
+def test_a_silent_node_aborts_within_300_ms_with_the_safe_state_commanded(rig):
+    node, link = rig
+    sink = MemorySink()
+    import threading
+
+    silent_at: list[float] = []
+
+    def go_silent() -> None:
+        time.sleep(0.5)
+        silent_at.append(time.time())
+        node.faults.silent = True
+
+    threading.Thread(target=go_silent, daemon=True).start()
+    out = RunExecutor(link, pacing="lockstep", node=node).execute(
+        4, RunSpec(sequence=[Hold(duration_s=600.0)]), sink)
+    assert out.status == "aborted" and "stale measurements" in out.abort_reason
+    safe = _safe_commands(sink.artifacts["can.blf"])
+    assert safe and safe[0] - silent_at[0] < 0.3
