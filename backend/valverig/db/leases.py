@@ -21,12 +21,23 @@ from __future__ import annotations
 from datetime import datetime, timedelta
 from typing import Any
 
-from sqlalchemy import ColumnElement, Interval, and_, case, func, literal, select, type_coerce
+from sqlalchemy import (
+    ColumnElement,
+    Interval,
+    and_,
+    case,
+    func,
+    literal,
+    select,
+    true,
+    type_coerce,
+)
 from sqlalchemy.orm import Session
 
 from .models import Rig, Run, UTCDateTime
 
 WORKER_LOST = "worker lost"
+REAP_GRACE_S = 10.0  # the default lease: after a database restart, every worker renews first
 # how SQLAlchemy stores a datetime in SQLite (text, microseconds), so that stored values and
 # the database's clock compare as strings; %f gives milliseconds, the literal 000 pads them
 _SQLITE_NOW_FORMAT = "%Y-%m-%d %H:%M:%f000"
@@ -66,16 +77,28 @@ def rig_lease_live(dialect: str) -> ColumnElement[bool]:
                 Rig.lease_expires_at > db_now(dialect))
 
 
-def reap_expired(session: Session) -> list[int]:
+def settled_since_restart(dialect: str, grace_s: float) -> ColumnElement[bool]:
+    """SQL: the database has been up for ``grace_s`` at least. A worker cannot renew a lease
+    while the database is down, so leases that ran out during an outage are not judged until
+    every live worker had one lease period to renew (PostgreSQL's pg_postmaster_start_time();
+    an SQLite file has no server to restart)."""
+    if dialect != "postgresql":
+        return true()
+    return func.statement_timestamp() > func.pg_postmaster_start_time() + literal(
+        timedelta(seconds=grace_s), Interval())
+
+
+def reap_expired(session: Session, *, grace_s: float = REAP_GRACE_S) -> list[int]:
     """Abort the running runs whose lease expired ("worker lost") and free their rigs; take
     rigs whose lease expired offline. Returns the ids of the runs aborted by this call. The
     caller commits (use a writing transaction: ``transaction(factory)``)."""
     d = dialect_of(session)
     now = db_now(d)
+    settled = settled_since_restart(d, grace_s)
     ids = list(session.scalars(
         select(Run.id)
         .where(Run.status == "running", Run.lease_expires_at.is_not(None),
-               Run.lease_expires_at < now)
+               Run.lease_expires_at < now, settled)
         .order_by(Run.id)
         .with_for_update(skip_locked=True)
     ))
@@ -95,7 +118,7 @@ def reap_expired(session: Session) -> list[int]:
         )
     session.execute(
         Rig.__table__.update()
-        .where(Rig.worker_id.is_not(None), Rig.lease_expires_at < now)
+        .where(Rig.worker_id.is_not(None), Rig.lease_expires_at < now, settled)
         .values(worker_id=None, lease_expires_at=None,
                 status=case((Rig.status == "maintenance", Rig.status), else_="offline"))
     )

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from sqlalchemy import bindparam, select
+from sqlalchemy.exc import DBAPIError
 
 from ..bus.factory import open_bus
 from ..db.migrate import current_revision, head_revision
@@ -33,6 +34,27 @@ REAP_S = 2.0
 
 # built once: the cancel poll runs 20 times a second beside the control loop
 _CANCEL_Q = select(Run.cancel_requested).where(Run.id == bindparam("run_id"))
+
+
+DB_OUTAGE_S = 600.0  # how long a finished run's outcome waits for the database
+
+
+def with_database(fn, what: str, *, stop: threading.Event, limit_s: float = DB_OUTAGE_S):
+    """Call ``fn`` until the database answers: the rig is safe, the outcome must not be lost
+    because the database restarted (``OperationalError`` and the like)."""
+    end = time.monotonic() + limit_s
+    delay = 0.2
+    while True:
+        try:
+            return fn()
+        except DBAPIError as err:
+            if time.monotonic() > end:
+                raise
+            log.warning("%s: database unavailable (%s); retrying", what,
+                        str(err).splitlines()[0][:200])
+            if stop.wait(delay) and time.monotonic() > end:
+                raise
+            delay = min(delay * 2, 5.0)
 
 
 class WorkerConfigError(RuntimeError):
@@ -53,6 +75,27 @@ class WorkerOptions:
     max_runs: int | None = None
     seed: int = 1
     standby: bool = False  # wait for a busy rig instead of refusing to start
+
+
+class _Patient:
+    """The run store as the runner sees it: artefacts wait for a restarting database."""
+
+    def __init__(self, store: RunStore) -> None:
+        self._store = store
+
+    def renew(self, run_id: int):
+        return self._store.renew(run_id)
+
+    def trace_writer(self, run_id: int, channels: list[str], units: dict[str, str]):
+        return with_database(lambda: self._store.trace_writer(run_id, channels, units),
+                             "trace writer", stop=threading.Event())
+
+    def finish(self, run_id: int, **kw: Any) -> None:
+        self._store.finish(run_id, **kw)
+
+    def store_artifact(self, run_id: int, kind: str, data: bytes, media_type: str) -> None:
+        with_database(lambda: self._store.store_artifact(run_id, kind, data, media_type),
+                      f"store {kind}", stop=threading.Event())
 
 
 def spec_from_snapshot(snapshot: dict, *, seed: int = 1):
@@ -145,7 +188,12 @@ class Worker:
                     except RigBusyError:
                         self.stop.wait(1.0)
                         continue
-                claimed = self.store.claim_next(self.opts.rig)
+                try:
+                    claimed = self.store.claim_next(self.opts.rig)
+                except DBAPIError as err:
+                    log.warning("claim: database unavailable (%s)", str(err).splitlines()[0])
+                    self.stop.wait(1.0)
+                    continue
                 if claimed is None:
                     self.stop.wait(self.opts.poll_s)
                     continue
@@ -169,12 +217,14 @@ class Worker:
                  spec.profile.name if spec.profile else "")
         t_exec = time.perf_counter()
         out = self.executor.execute(
-            claimed.run_id, spec, self.store, criteria=snap.get("criteria"),
+            claimed.run_id, spec, _Patient(self.store), criteria=snap.get("criteria"),
             device_max_torque_nm=(snap.get("device") or {}).get("max_allowable_torque_nm"))
-        self.store.renew(claimed.run_id)  # a fresh lease for the last write
-        self.store.finish(claimed.run_id, status=out.status, metrics=out.metrics,
-                          criteria_results=out.criteria_results, verdict=out.verdict,
-                          abort_reason=out.abort_reason, loop_stats=out.loop_stats)
+        never = threading.Event()
+        with_database(lambda: self.store.renew(claimed.run_id), "renew", stop=never)
+        with_database(lambda: self.store.finish(
+            claimed.run_id, status=out.status, metrics=out.metrics,
+            criteria_results=out.criteria_results, verdict=out.verdict,
+            abort_reason=out.abort_reason, loop_stats=out.loop_stats), "finish", stop=never)
         self.runs_done += 1
         log.info("run %s executed in %.2f s wall", claimed.run_id, time.perf_counter() - t_exec)
         log.info("run %s %s%s", claimed.run_id, out.status,

@@ -58,11 +58,12 @@ _COLS = [TRACE_CHANNELS.index(c) for c in WORKER_CHANNELS]
 LOCKSTEP_TIMEOUT_S = 0.2  # no sample for this long in lockstep: stale
 LOCKSTEP_MISS_S = 0.02  # lockstep: a sample not here by then was lost; go on with the last
 MAX_COUNTER_JUMP = 50
-REALTIME_STALE_S = 0.1  # no new sample for this long in real time: stale
+REALTIME_STALE_S = 0.2  # no new sample for this long in real time: stale
 DEPRESSURISE_S = 2.0
 DEPRESSURISED_BAR = 2.0
 CANCEL_POLL_S = 0.05
 FIRST_SAMPLE_S = 20.0
+WRITER_CLOSE_S = 600.0  # the trace waits this long for a restarting database
 LEASE_RENEW_S = 1.0
 
 
@@ -108,6 +109,7 @@ class _Watch:
 
     def run(self) -> None:
         last_renew = 0.0
+        last_warned = -1e9
         while not self.stop.wait(CANCEL_POLL_S):
             now = time.monotonic()
             try:
@@ -120,8 +122,11 @@ class _Watch:
                         self.cancel.set()
                 if self.cancel_check is not None and self.cancel_check(self.run_id):
                     self.cancel.set()
-            except Exception as err:
-                log.warning("lease/cancel check failed: %s", err)
+            except Exception as err:  # a DB outage must not stop the loop; say it once
+                if now - last_warned > 10.0:
+                    last_warned = now
+                    log.warning("lease/cancel check failed (the run goes on): %s",
+                                str(err).splitlines()[0])
 
 
 def loop_statistics(starts: np.ndarray, period_s: float) -> dict:
@@ -369,7 +374,7 @@ class RunExecutor:
         close_strokes(loop, strokes)
         writer_error = None
         try:
-            writer.close()
+            writer.close(timeout=WRITER_CLOSE_S)
         except Exception as err:
             writer_error = err
         self.link.stop_recording()
