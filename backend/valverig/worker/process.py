@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from sqlalchemy import bindparam, select
-from sqlalchemy.exc import DBAPIError
+from sqlalchemy.exc import InterfaceError, OperationalError
 
 from ..bus.factory import open_bus
 from ..db.migrate import current_revision, head_revision
@@ -47,7 +47,7 @@ def with_database(fn, what: str, *, stop: threading.Event, limit_s: float = DB_O
     while True:
         try:
             return fn()
-        except DBAPIError as err:
+        except (OperationalError, InterfaceError) as err:  # not a refusal: that is final
             if time.monotonic() > end:
                 raise
             log.warning("%s: database unavailable (%s); retrying", what,
@@ -190,7 +190,7 @@ class Worker:
                         continue
                 try:
                     claimed = self.store.claim_next(self.opts.rig)
-                except DBAPIError as err:
+                except (OperationalError, InterfaceError) as err:
                     log.warning("claim: database unavailable (%s)", str(err).splitlines()[0])
                     self.stop.wait(1.0)
                     continue
