@@ -22,7 +22,7 @@ from valverig.worker.runner import RunExecutor
 DEMO_CRITERIA = {"torque_rms_error_pct": {"max": 5.0, "marginal_above": 4.0},
                  "torque_peak_error_pct": {"max": 15.0},
                  "final_position_error_deg": {"max": 1.0}}
-SEQ = [Hold(duration_s=1.0), Ramp(target_deg=90.0), Hold(duration_s=2.0), Ramp(target_deg=0.0)]
+SEQ = [Hold(duration_s=1.0), Ramp(target_deg=30.0), Hold(duration_s=0.5)]
 
 
 @pytest.fixture

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..bus.codec import Distributor, Mode
 from ..criteria import Criteria, evaluate, verdict
-from ..physics.controllers.base import controller_init
+from ..physics.controllers.base import controller_init, mref_at
 from ..physics.controllers.common import NC, NO, O_DIST, O_I, O_MFEED, O_MREF, O_PREF
 from ..physics.kinematics import tau_m
 from ..physics.metrics import MT_MMAX, MT_STABLE, NMT, metrics_from_arrays
@@ -56,13 +56,14 @@ WORKER_CHANNELS = (
 )
 _COLS = [TRACE_CHANNELS.index(c) for c in WORKER_CHANNELS]
 LOCKSTEP_TIMEOUT_S = 0.2  # no sample for this long in lockstep: stale
-LOCKSTEP_MISS_S = 0.02  # lockstep: a sample not here by then was lost; go on with the last
+LOCKSTEP_MISS_S = 0.1  # lockstep: a sample not here by then was lost (a slow one is waited for)
 MAX_COUNTER_JUMP = 50
 REALTIME_STALE_S = 0.2  # no new sample for this long in real time: stale
 DEPRESSURISE_S = 2.0
 DEPRESSURISED_BAR = 2.0
 CANCEL_POLL_S = 0.05
 FIRST_SAMPLE_S = 20.0
+PRECHARGE_S = 60.0  # 1.3 L at 12 L/min takes 6.5 s (physics.md sec. 10)
 WRITER_CLOSE_S = 600.0  # the trace waits this long for a restarting database
 LEASE_RENEW_S = 1.0
 
@@ -292,6 +293,8 @@ class RunExecutor:
             if self.node is not None:
                 self.node.load(spec)
             s0 = self._first(prep)
+            if spec.strategy == "pressure_limitation":
+                s0 = self._precharge(prep, s0)
             last = s0
             last_rx = time.monotonic()
             self._fill(m, s0, run_rad)
@@ -402,6 +405,36 @@ class RunExecutor:
             stats["t0_unix_s"] = t0_unix  # wall time of the sequence's t = 0
         return Outcome(status, verd, reason, met if samples else None, results, samples, stats,
                        time.perf_counter() - t_wall, self.safe_command_at)
+
+    def _precharge(self, prep, s0: Sample) -> Sample:
+        """Arming (physics.md sec. 8.6): before t = 0 the node is charged to the first
+        point's Pstat on the annulus, the positioner held closed; start when within 1 bar.
+        A rig that is already charged (the simulated rig starts so) starts at once."""
+        p = prep.rec
+        # Pstat (eq. 4) where the valve is, as the controller will compute it at t = 0
+        alpha0 = angle_in_rad(s0.angle_deg, float(p["run"]))
+        tau = float(tau_m(alpha0, p["R"], p["xp"], p["yc"]))
+        target_bar = mref_at(alpha0, 1.0, *prep.prof) / (tau * float(p["A_ann"])) / BAR
+        pref_bar = max(target_bar - float(p["Q_pump"] / p["k_rv"]) / BAR, 0.0)
+        tol_bar = float(p["revB_tol"]) / BAR
+        setpoint = angle_out_deg(alpha0, float(p["run"]))
+        end = time.monotonic() + PRECHARGE_S
+        s, k = s0, 0
+        while abs(s.source_bar - target_bar) >= tol_bar:
+            if time.monotonic() > end:
+                raise AbortError(f"pre-charge failed: the node reached {s.source_bar:.1f} of "
+                                 f"{target_bar:.1f} bar in {PRECHARGE_S:.0f} s")
+            self.link.send(self.link.codec.command(
+                pressure_ref_bar=pref_bar, valve_command=0.0, positioner_setpoint_deg=setpoint,
+                distributor=int(Distributor.ANNULUS), mode=int(Mode.RUN), counter=k))
+            k += 1
+            try:
+                s = self.link.samples.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if self.pacing == "realtime":
+                time.sleep(float(p["Tc"]))
+        return s
 
     def _first(self, prep) -> Sample:
         """The arming sample (counter 0): the rig at rest, pre-charged (physics.md sec. 8.6)."""
