@@ -137,9 +137,18 @@ class Codec:
         self._status = db.get_message_by_name("RigStatus")
         self._whb = db.get_message_by_name("WorkerHeartbeat")
         self._rhb = db.get_message_by_name("RigHeartbeat")
+        self._scaling = {m.frame_id: {sg.name: (sg.scale, sg.offset) for sg in m.signals}
+                         for m in db.messages}
 
     def _msg(self, m, data: dict, timestamp: float = 0.0) -> can.Message:
-        return can.Message(arbitration_id=m.frame_id, data=m.encode(data, strict=False),
+        # scale here with the DBC's own factors and let cantools pack raw values: the same
+        # rounding as its scaled encode (round half to even), a fraction of the cost
+        raw = {}
+        for name, (scale, offset) in self._scaling[m.frame_id].items():
+            v = data[name]
+            raw[name] = round((v - offset) / scale) if scale != 1 or offset != 0 else int(v)
+        return can.Message(arbitration_id=m.frame_id,
+                           data=m.encode(raw, scaling=False, strict=False),
                            is_extended_id=False, timestamp=timestamp)
 
     # encoders ------------------------------------------------------------------------------

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import can
 import numpy as np
 
-from ..physics.plant import derivatives, plant_advance
-from ..physics.sensors import angle_in_rad, angle_out_deg, new_rng, sample
+from ..physics.plant import derivatives, plant_advance_rec
+from ..physics.sensors import angle_in_rad, angle_out_deg, new_rng, sample_rec
 from ..physics.simulate import RunSpec, initial_state, prepare
 from ..physics.state import (
     D_MC,
@@ -131,6 +131,7 @@ class SimulatedRigNode:
         self._prep = prep
         p = prep.rec
         self._p = p
+        self._p_arr = np.array([p])
         self._x = np.zeros(16)
         self._d = np.zeros(24)
         self._scratch = np.zeros((6, 16))
@@ -171,7 +172,7 @@ class SimulatedRigNode:
     def _send_measurement(self, first: bool = False) -> None:
         if self.faults.silent:
             return
-        sample(self._x, self._d, self._p, self._rng, self._m)
+        sample_rec(self._x, self._d, self._p_arr, self._rng, self._m)
         m = self._m
         if first:
             m[M_TORQUE] = self._m0
@@ -225,7 +226,7 @@ class SimulatedRigNode:
                                  Distributor.CAP: -1.0}[cmd.distributor]
 
     def _advance(self) -> None:
-        plant_advance(self._x, self._d, self._p, self._u, self._n_sub, self._scratch)
+        plant_advance_rec(self._x, self._d, self._p_arr, self._u, self._n_sub, self._scratch)
         self.periods += 1
         if not self.faults.freeze_counter:
             self._sample_counter += 1

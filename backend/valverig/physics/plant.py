@@ -372,7 +372,7 @@ def _clamp(x, p, flow_control: bool, safe: bool, aux) -> None:
         x[X_PANN] = min(max(x[X_PANN], P_CAV_PA), p.P_max)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def plant_advance(x, d, p, u, n_steps, scratch) -> None:
     """Advance the plant ``n_steps`` substeps of ``p.h`` with inputs ``u`` held (ZOH).
 
@@ -447,6 +447,13 @@ def plant_advance(x, d, p, u, n_steps, scratch) -> None:
     d[D_FHYD] = aux[A_FHYD]
     d[D_QD] = aux[A_QD]
     d[D_ONSTOP] = aux[A_ONSTOP]
+
+
+@njit(cache=True)
+def plant_advance_rec(x, d, pa, u, n_steps, scratch) -> None:
+    """:func:`plant_advance` with the record as a one-element array (fast to call from
+    Python: the simulated rig node calls it every control period)."""
+    plant_advance(x, d, pa[0], u, n_steps, scratch)
 
 
 def new_scratch() -> np.ndarray:

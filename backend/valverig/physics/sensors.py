@@ -119,3 +119,9 @@ def io_measurements(m, p) -> None:
     src = io_round(src / 1e5, sp, op, lp, hp) * 1e5
     m[M_PS] = src
     m[M_PN] = src
+
+
+@njit(cache=True)
+def sample_rec(x, d, pa, rng, m) -> None:
+    """:func:`sample` with the record as a one-element array (fast to call from Python)."""
+    sample(x, d, pa[0], rng, m)

@@ -38,7 +38,7 @@ from .metrics import (
     metrics_from_arrays,
 )
 from .parameters import ControllerSettings, PositionerParameters, RigParameters
-from .plant import derivatives, new_discrete, plant_advance
+from .plant import derivatives, new_discrete, plant_advance, plant_advance_rec
 from .profiles import TorqueProfile, check_reach
 from .record import SimOptions, build_record, profile_arrays
 from .sensors import (
@@ -51,6 +51,7 @@ from .sensors import (
     io_round,
     new_rng,
     sample,
+    sample_rec,
 )
 from .sequence import HOLD, RAMP, ExpandedSequence, Step, default_sequence, expand
 from .state import (
@@ -255,6 +256,15 @@ def worker_period(k, p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs,
     return a_ref
 
 
+@njit(cache=True)
+def worker_period_rec(k, pa, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs, ndirs,
+                      io, m, cs, o, loop, metrics, strokes, block, row) -> float:
+    """:func:`worker_period` with the record passed as a one-element array: numba types an
+    array from Python far faster than a record scalar, and this runs 500-1000 times a second."""
+    return worker_period(k, pa[0], prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs,
+                         ndirs, io, m, cs, o, loop, metrics, strokes, block, row)
+
+
 @njit(nogil=True, cache=True)
 def run_sequence(p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs, ndirs, n_ctrl,
                  rng, trace, record, metrics, strokes, x, d) -> None:
@@ -443,11 +453,41 @@ def simulate_batch(
 
 
 def warm_up() -> None:
-    """Compile (or load from cache) the loop with a very short run."""
+    """Compile (or load from cache) everything a run calls, before the first run: the offline
+    loop, and the pieces the simulated rig node and the control worker call one period at a
+    time from Python (a compile in the middle of a run would look like a dead rig)."""
+    from .controllers.base import controller_init
     from .sequence import Hold
 
-    simulate(RunSpec(sequence=[Hold(duration_s=0.01)]), record=True)
-    simulate(RunSpec(strategy="flow_control", sequence=[Hold(duration_s=0.01)]), record=True)
+    for strategy in ("pressure_limitation", "flow_control"):
+        spec = RunSpec(strategy=strategy, sequence=[Hold(duration_s=0.01)])
+        simulate(spec, record=True)
+        prep = prepare(spec)
+        p = prep.rec
+        x = np.zeros(16)
+        d = new_discrete()
+        scratch = np.zeros((6, 16))
+        u = np.zeros(NU)
+        m = np.zeros(NM)
+        initial_state(x, d, p, *prep.prof)
+        derivatives(x, p, u, d, scratch[0], scratch[5])
+        plant_advance(x, d, p, u, 1, scratch)
+        plant_advance_rec(x, d, np.array([p]), u, 1, scratch)
+        sample(x, d, p, new_rng(1), m)
+        sample_rec(x, d, np.array([p]), new_rng(1), m)
+        cs = np.zeros(20)
+        o = np.zeros(8)
+        loop = np.zeros(NL)
+        new_loop_state(loop)
+        controller_init(cs, m, p, 0.0)
+        metrics = np.zeros(NMT)
+        metrics[MT_MMAX] = 1.0
+        block = np.zeros((1, NTR))
+        worker_period_rec(0, np.array([p]), *prep.prof, *prep.seg, np.zeros(5), m, cs, o,
+                          loop, metrics, np.zeros(prep.seq.n), block, 0)
+        close_strokes(loop, np.zeros(prep.seq.n))
+        angle_in_rad(0.0, p["run"])
+        angle_out_deg(0.0, p["run"])
 
 
 __all__ = [

@@ -73,30 +73,40 @@ class _Listener(can.Listener):
 
 
 class _Recorder(can.Listener):
-    """BLF recording of both directions, written by its own thread: BLF compresses in
-    blocks of many frames, which must never land on the control loop's period."""
+    """BLF recording of both directions, written by its own thread in batches: BLF compresses
+    in blocks of many frames, which must never land on the control loop's period, and one
+    wake-up per frame would cost the loop more than the writing."""
+
+    BATCH_S = 0.05
 
     def __init__(self, path: Path) -> None:
         self._writer = can.BLFWriter(str(path))
-        self._queue: queue.SimpleQueue[can.Message | None] = queue.SimpleQueue()
+        self._pending: list[can.Message] = []
+        self._lock = threading.Lock()
+        self._done = threading.Event()
         self.frames = 0
         self._thread = threading.Thread(target=self._run, name="blf-recorder", daemon=True)
         self._thread.start()
 
     def on_message_received(self, msg: can.Message) -> None:
-        self._queue.put(msg)
+        with self._lock:
+            self._pending.append(msg)
+
+    def _flush(self) -> None:
+        with self._lock:
+            batch, self._pending = self._pending, []
+        for msg in batch:
+            self._writer.on_message_received(msg)
+        self.frames += len(batch)
 
     def _run(self) -> None:
-        while True:
-            msg = self._queue.get()
-            if msg is None:
-                break
-            self._writer.on_message_received(msg)
-            self.frames += 1
+        while not self._done.wait(self.BATCH_S):
+            self._flush()
+        self._flush()
         self._writer.stop()
 
     def stop(self) -> None:
-        self._queue.put(None)
+        self._done.set()
         self._thread.join(timeout=30.0)
 
 

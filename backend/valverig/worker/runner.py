@@ -40,7 +40,7 @@ from ..physics.simulate import (
     close_strokes,
     new_loop_state,
     prepare,
-    worker_period,
+    worker_period_rec,
 )
 from ..physics.state import M_ALPHA, M_PANN, M_PCAP, M_PN, M_PS, M_TORQUE, NM
 from ..physics.units import BAR, DEG
@@ -240,6 +240,7 @@ class RunExecutor:
         run_deg = spec.profile.run_deg if spec.profile else 90.0
         half = 0.5 * run_deg
         run_rad = float(p["run"])
+        p_arr = np.array([p])
         rig = spec.rig
         tau_max = float(np.max(tau_m(np.linspace(-0.5 * run_deg, 0.5 * run_deg, 181) * DEG,
                                      rig.crank_radius_m, rig.pivot_x_m, rig.pivot_y_m)))
@@ -329,8 +330,8 @@ class RunExecutor:
                 self._check_link()
                 io[0], io[1], io[2], io[3], io[4] = (s.angle_deg, s.torque_nm, s.cap_bar,
                                                      s.annulus_bar, s.source_bar)
-                a_ref = worker_period(k, p, *prep.prof, *prep.seg, io, m, cs, o, loop, metrics,
-                                      strokes, block, n_block)
+                a_ref = worker_period_rec(k, p_arr, *prep.prof, *prep.seg, io, m, cs, o, loop,
+                                          metrics, strokes, block, n_block)
                 setpoint_deg = angle_out_deg(a_ref, run_rad)
                 self.link.send(self.link.codec.command(
                     pressure_ref_bar=o[O_PREF] / BAR, valve_command=o[O_I],
