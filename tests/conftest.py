@@ -8,8 +8,6 @@ PostgreSQL: ``VALVERIG_TEST_POSTGRES_URL`` (default postgresql+psycopg://postgre
 
 from __future__ import annotations
 
-import os
-import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import lru_cache
@@ -17,12 +15,11 @@ from pathlib import Path
 
 import pytest
 from sqlalchemy import Engine, text
-from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
 from auth_helpers import TEST_PASSWORD, make_client
+from pg_schema import drop_postgres_schema, make_postgres_schema
 
-DEFAULT_PG_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
 TABLES = ("run_artifacts", "run_trace_chunks", "runs", "jobs", "devices", "profiles", "rigs")
 # children first (SQLite deletes in this order); the audit log refuses DELETE by a trigger
 ACCOUNT_TABLES = ("audit_log", "login_attempts", "browser_sessions", "api_tokens", "users")
@@ -61,41 +58,15 @@ class Database:
                 conn.execute(text(SQLITE_AUDIT_NO_DELETE))
 
 
-def _pg_server_url() -> str:
-    return os.environ.get("VALVERIG_TEST_POSTGRES_URL", DEFAULT_PG_URL)
-
-
-def _pg_unavailable(reason: str) -> None:
-    if os.environ.get("VALVERIG_REQUIRE_POSTGRES") == "1":
-        pytest.fail(f"PostgreSQL is required (VALVERIG_REQUIRE_POSTGRES=1): {reason}")
-    pytest.skip(f"PostgreSQL not reachable: {reason}")
-
-
-def make_postgres_schema() -> tuple[str, str]:
-    """A fresh schema on the test server; (url bound to it, schema name)."""
-    from valverig.db.session import make_engine
-
-    server = _pg_server_url()
+@pytest.fixture()
+def fresh_postgres() -> Iterator[tuple[str, str]]:
+    """An empty schema of its own on the PostgreSQL test server, not migrated: (url bound to
+    it, schema name); dropped after the test."""
+    url, schema = make_postgres_schema()
     try:
-        admin = make_engine(server, connect_args={"connect_timeout": 3})
-        with admin.begin() as conn:
-            schema = f"vr_test_{uuid.uuid4().hex[:10]}"
-            conn.execute(text(f'CREATE SCHEMA "{schema}"'))
-        admin.dispose()
-    except Exception as err:  # any failure to connect means: no server for these tests
-        _pg_unavailable(f"{type(err).__name__}: {err}".splitlines()[0])
-    u = make_url(server)
-    url = u.update_query_dict({"options": f"-csearch_path={schema}"})
-    return url.render_as_string(hide_password=False), schema
-
-
-def drop_postgres_schema(schema: str) -> None:
-    from valverig.db.session import make_engine
-
-    admin = make_engine(_pg_server_url())
-    with admin.begin() as conn:
-        conn.execute(text(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE'))
-    admin.dispose()
+        yield url, schema
+    finally:
+        drop_postgres_schema(schema)
 
 
 @pytest.fixture(scope="session", params=["sqlite", "postgresql"])

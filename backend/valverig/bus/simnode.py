@@ -286,6 +286,7 @@ class SimulatedRigNode:
                         now - last_safe_advance >= self._tc:
                     # without a worker the vented rig still settles in wall-clock time
                     self._advance()
+                    last_safe_advance = now
                 if self.pacing == "lockstep" and not self._tripped:
                     last_safe_advance = now
             self._housekeeping(now, state)
