@@ -12,7 +12,7 @@ from pathlib import Path
 
 HERE = Path(__file__).parent
 SCRIPTS = ["bench_simulation.py", "bench_robustness.py", "validation.py", "bench_api.py",
-           "bench_worker.py", "load.py"]
+           "bench_worker.py", "load.py", "bench_frontend.py"]
 
 
 def _api_rows(data: dict) -> list[dict]:

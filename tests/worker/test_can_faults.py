@@ -82,8 +82,12 @@ def test_delayed_frames_complete(rig):
     assert out.status == "finished", out.abort_reason
 
 
-def test_a_silent_node_aborts_within_300_ms_with_the_safe_state_commanded(rig):
-    node, link = rig
+def test_a_silent_node_aborts_within_300_ms_with_the_safe_state_commanded(request):
+    channel = "t-faults-silent-rt"
+    node = SimulatedRigNode(channel, pacing="realtime").start()
+    link = RigLink(open_bus("virtual", channel))
+    request.addfinalizer(node.stop)
+    request.addfinalizer(link.close)
     sink = MemorySink()
     import threading
 
@@ -95,7 +99,7 @@ def test_a_silent_node_aborts_within_300_ms_with_the_safe_state_commanded(rig):
         node.faults.silent = True
 
     threading.Thread(target=go_silent, daemon=True).start()
-    out = RunExecutor(link, pacing="lockstep", node=node).execute(
+    out = RunExecutor(link, pacing="realtime", node=node).execute(
         4, RunSpec(sequence=[Hold(duration_s=600.0)]), sink)
     assert out.status == "aborted" and "stale measurements" in out.abort_reason
     safe = _safe_commands(sink.artifacts["can.blf"])

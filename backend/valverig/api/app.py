@@ -1,6 +1,7 @@
 """The FastAPI application: ``create_app(settings)``.
 
-The API is mounted at /api/v1 (OpenAPI at /docs); / is left free for the frontend.
+The API is mounted at /api/v1 (OpenAPI at /docs); the frontend is served at / for
+whatever no route takes.
 """
 
 from __future__ import annotations
@@ -18,11 +19,13 @@ from valverig.db.session import make_engine, make_sessionmaker
 from valverig.version import SOFTWARE_VERSION
 
 from . import errors
+from .frontend import mount_frontend
 from .middleware import BodySizeLimitMiddleware
 from .routes import (
     audit,
     auth,
     devices,
+    exports,
     health,
     jobs,
     profiles,
@@ -70,6 +73,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for module in (health, auth, tokens, users, audit, profiles, devices, jobs, rigs, runs):
         app.include_router(module.router, prefix=API_PREFIX)
     app.include_router(run_data.router, prefix=API_PREFIX)
+    app.include_router(exports.router, prefix=API_PREFIX)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
                            allow_methods=["GET", "POST", "PUT", "PATCH", "DELETE"],
@@ -80,4 +84,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
     # around everything, so that every answer (413s included) carries them
     app.add_middleware(SecurityHeadersMiddleware)
+    # the fallback: the frontend at / takes only what no route takes
+    mount_frontend(app)
     return app

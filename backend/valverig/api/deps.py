@@ -6,9 +6,10 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Annotated
 
-from fastapi import Depends, Header, Request
+from fastapi import Depends, Header, Path, Query, Request
 from sqlalchemy.orm import Session
 
+from valverig.api.schemas.common import MAX_ID, MAX_OFFSET
 from valverig.config import Settings
 from valverig.db.errors import InvalidError
 from valverig.db.session import begin_write
@@ -64,6 +65,9 @@ def if_match_version(
 SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 IfMatchDep = Annotated[int | None, Depends(if_match_version)]
+# a resource id in a path: 1 .. 2**31 - 1 (documented in the schema; 422 beyond)
+IdPath = Annotated[int, Path(ge=1, le=MAX_ID)]
+OffsetQuery = Annotated[int, Query(ge=0, le=MAX_OFFSET)]
 
 
 def etag(version: int) -> str:

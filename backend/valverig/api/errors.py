@@ -11,7 +11,7 @@ from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
-from sqlalchemy.exc import IntegrityError, OperationalError
+from sqlalchemy.exc import DataError, IntegrityError, OperationalError
 
 from valverig.db.errors import ServiceError
 from valverig.physics.errors import Issue
@@ -69,6 +69,19 @@ async def _integrity_error(_request: Request, exc: Exception) -> JSONResponse:
                                  "type": "conflict"}])
 
 
+async def _data_error(_request: Request, exc: Exception) -> JSONResponse:
+    # the database refused a value of the request (a NUL character in text, a number out of
+    # its range, a string too long for its column) that validation let through: the client's
+    # input, so a 422 naming the database's reason (its first line: no SQL, no parameters)
+    assert isinstance(exc, DataError)
+    said = str(exc.orig if exc.orig is not None else exc).strip()
+    reason = said.splitlines()[0] if said else "an invalid value"
+    log.warning("data error: %s", reason)
+    return error_response(422, [{"loc": [], "msg": f"a value of the request cannot be stored "
+                                 f"or compared by the database: {reason}",
+                                 "type": "invalid_data"}])
+
+
 async def _operational_error(_request: Request, exc: Exception) -> JSONResponse:
     log.error("database error: %s", exc)
     return error_response(503, [{"loc": [], "msg": "the database is unavailable or busy; "
@@ -86,5 +99,6 @@ def install(app: FastAPI) -> None:
     app.add_exception_handler(ServiceError, _service_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(IntegrityError, _integrity_error)
+    app.add_exception_handler(DataError, _data_error)
     app.add_exception_handler(OperationalError, _operational_error)
     app.add_exception_handler(Exception, _unexpected)

@@ -1,4 +1,4 @@
-"""``valverig serve`` and ``valverig db upgrade``."""
+"""``valverig serve``, ``valverig db upgrade`` and ``valverig db backup``."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import logging
 
 import typer
 
+from valverig.commands.backup import db_backup
 from valverig.config import Settings, get_settings, is_loopback
 
 log = logging.getLogger("valverig.serve")
@@ -54,6 +55,9 @@ def db_upgrade() -> None:
     settings = get_settings()
     revision = prepare_database(settings, seed=False)
     typer.echo(f"database {_redacted(settings.database_url)} is at schema revision {revision}")
+
+
+db_app.command("backup")(db_backup)
 
 
 def serve(

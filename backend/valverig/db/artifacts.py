@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+
 from sqlalchemy import select
 from sqlalchemy.orm import Session, undefer
 
@@ -26,17 +28,33 @@ def put(session: Session, *, run_id: int, kind: str, data: bytes, media_type: st
     if session.get(Run, run_id) is None:
         raise NotFoundError([Issue(("run_id",), f"run {run_id} does not exist")])
     data = bytes(data)
+    digest = hashlib.sha256(data).hexdigest()
     row = session.scalar(select(RunArtifact).where(RunArtifact.run_id == run_id,
                                                    RunArtifact.kind == kind))
     if row is None:
         row = RunArtifact(run_id=run_id, kind=kind, media_type=media_type, data=data,
-                          size_bytes=len(data), created_at=utcnow())
+                          size_bytes=len(data), sha256=digest, created_at=utcnow())
         session.add(row)
     else:
         row.data, row.media_type, row.size_bytes = data, media_type, len(data)
+        row.sha256 = digest
         row.created_at = utcnow()
     session.flush()
     return row
+
+
+def find(session: Session, *, run_id: int, kind: str) -> RunArtifact | None:
+    """The artifact with its data, or None."""
+    return session.scalar(
+        select(RunArtifact).options(undefer(RunArtifact.data))
+        .where(RunArtifact.run_id == run_id, RunArtifact.kind == kind)
+    )
+
+
+def list_for_run(session: Session, *, run_id: int) -> list[RunArtifact]:
+    """The run's artifacts without their data, by kind."""
+    return list(session.scalars(select(RunArtifact).where(RunArtifact.run_id == run_id)
+                                .order_by(RunArtifact.kind)))
 
 
 def get(session: Session, *, run_id: int, kind: str) -> RunArtifact:

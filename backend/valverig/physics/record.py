@@ -12,7 +12,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from .parameters import ControllerSettings, PositionerParameters, RigParameters
 from .profiles import TorqueProfile
@@ -69,15 +68,22 @@ def torque_class(profile: TorqueProfile, rig: RigParameters) -> float:
 
 
 def _filter_matrices(f_hz: float, zeta: float, Tc: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact ZOH discretisation of x'' = ω^2 (u - x) - 2ζω x' (the torque filter)."""
+    """Exact ZOH discretisation of x'' = ω^2 (u - x) - 2ζω x' (the torque filter), in closed
+    form for ζ < 1 (no matrix exponential: nothing here may wait on a BLAS thread pool):
+
+        Ad = e^{-ζωT} [[c + (ζω/ωd) s, s/ωd], [-(ω^2/ωd) s, c - (ζω/ωd) s]],
+        Bd = [1 - Ad00, -Ad10]     (the step response),   c, s = cos ωdT, sin ωdT
+    """
+    if not 0.0 < zeta < 1.0:
+        raise ValueError("the torque filter needs 0 < zeta < 1")
     w = 2 * math.pi * f_hz
-    A = np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]])
-    B = np.array([[0.0], [w * w]])
-    M = np.zeros((3, 3))
-    M[:2, :2] = A * Tc
-    M[:2, 2:] = B * Tc
-    E = expm(M)
-    return E[:2, :2], E[:2, 2]
+    wd = w * math.sqrt(1.0 - zeta * zeta)
+    e = math.exp(-zeta * w * Tc)
+    c, sn = math.cos(wd * Tc), math.sin(wd * Tc)
+    Ad = e * np.array([[c + zeta * w / wd * sn, sn / wd], [-(w * w / wd) * sn,
+                                                            c - zeta * w / wd * sn]])
+    Bd = np.array([1.0 - Ad[0, 0], -Ad[1, 0]])
+    return Ad, Bd
 
 
 def build_record(

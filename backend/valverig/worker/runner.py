@@ -55,8 +55,8 @@ WORKER_CHANNELS = (
     "valve_command",
 )
 _COLS = [TRACE_CHANNELS.index(c) for c in WORKER_CHANNELS]
-LOCKSTEP_TIMEOUT_S = 0.2  # no sample for this long in lockstep: stale
-LOCKSTEP_MISS_S = 0.1  # lockstep: a sample not here by then was lost (a slow one is waited for)
+LOCKSTEP_TIMEOUT_S = 2.0  # lockstep (tests, scripts): no sample for this long is stale
+LOCKSTEP_MISS_S = 0.25  # lockstep: a sample not here by then was lost (slow ones are waited for)
 MAX_COUNTER_JUMP = 50
 REALTIME_STALE_S = 0.2  # no new sample for this long in real time: stale
 DEPRESSURISE_S = 2.0

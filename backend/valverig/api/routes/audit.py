@@ -6,7 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query
 
-from valverig.api.deps import SessionDep
+from valverig.api.deps import OffsetQuery, SessionDep
 from valverig.api.routes.runs import Instant
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.accounts import AuditEntryPublic
@@ -27,7 +27,7 @@ def list_audit(
     since: Annotated[Instant | None, Query(description="at or after (ISO 8601)")] = None,
     until: Annotated[Instant | None, Query(description="before (ISO 8601)")] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: OffsetQuery = 0,
 ) -> Page[AuditEntryPublic]:
     """Newest first."""
     rows, total = svc.list_(session, filters=svc.AuditFilter(

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Response, status
 
 from valverig.api.audit_trail import AuditDep
-from valverig.api.deps import IfMatchDep, SessionDep, etag
+from valverig.api.deps import IdPath, IfMatchDep, OffsetQuery, SessionDep, etag
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.common import Page, RetireRequest
 from valverig.api.schemas.devices import DeviceCreate, DevicePublic, DeviceUpdate
@@ -24,7 +24,7 @@ def _fields(body: DeviceCreate) -> dict:
 @router.get("", response_model=Page[DevicePublic], dependencies=[require("viewer")])
 def list_devices(session: SessionDep, include_retired: bool = False,
                  limit: Annotated[int, Query(ge=1, le=500)] = 50,
-                 offset: Annotated[int, Query(ge=0)] = 0) -> Page[DevicePublic]:
+                 offset: OffsetQuery = 0) -> Page[DevicePublic]:
     rows, total = svc.list_(session, include_retired=include_retired, limit=limit,
                             offset=offset)
     return Page(items=[DevicePublic.model_validate(r) for r in rows], total=total, limit=limit,
@@ -44,14 +44,14 @@ def create_device(body: DeviceCreate, session: SessionDep, response: Response,
 
 
 @router.get("/{device_id}", response_model=DevicePublic, dependencies=[require("viewer")])
-def get_device(device_id: int, session: SessionDep, response: Response) -> DevicePublic:
+def get_device(device_id: IdPath, session: SessionDep, response: Response) -> DevicePublic:
     row = svc.get(session, device_id)
     response.headers["ETag"] = etag(row.revision)
     return DevicePublic.model_validate(row)
 
 
 @router.put("/{device_id}", response_model=DevicePublic, dependencies=[require("technician")])
-def replace_device(device_id: int, body: DeviceUpdate, session: SessionDep,
+def replace_device(device_id: IdPath, body: DeviceUpdate, session: SessionDep,
                    if_match: IfMatchDep, response: Response) -> DevicePublic:
     """Replace the fields (archived runs keep their snapshot); ``If-Match`` a revision."""
     row = svc.replace(session, device_id, if_match=if_match, simulation=body.simulation,
@@ -62,7 +62,7 @@ def replace_device(device_id: int, body: DeviceUpdate, session: SessionDep,
 
 @router.post("/{device_id}/retire", response_model=DevicePublic,
              dependencies=[require("technician")])
-def retire_device(device_id: int, session: SessionDep,
+def retire_device(device_id: IdPath, session: SessionDep,
                   body: RetireRequest | None = None) -> DevicePublic:
     """Hide from lists (``retired: false`` restores); nothing is deleted."""
     return DevicePublic.model_validate(

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Query, Response, status
 from sqlalchemy.orm import Session
 
 from valverig.api.audit_trail import AuditDep
-from valverig.api.deps import IfMatchDep, SessionDep, SettingsDep, etag
+from valverig.api.deps import IdPath, IfMatchDep, OffsetQuery, SessionDep, SettingsDep, etag
 from valverig.api.routes.runs import run_public
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.common import Page, RetireRequest
@@ -39,7 +39,7 @@ def job_public(session: Session, row: Job) -> JobPublic:
 @router.get("", response_model=Page[JobPublic], dependencies=[require("viewer")])
 def list_jobs(session: SessionDep, include_retired: bool = False,
               limit: Annotated[int, Query(ge=1, le=500)] = 50,
-              offset: Annotated[int, Query(ge=0)] = 0) -> Page[JobPublic]:
+              offset: OffsetQuery = 0) -> Page[JobPublic]:
     rows, total = svc.list_(session, include_retired=include_retired, limit=limit,
                             offset=offset)
     return Page(items=[job_public(session, r) for r in rows], total=total, limit=limit,
@@ -58,14 +58,14 @@ def create_job(body: JobCreate, session: SessionDep, response: Response,
 
 
 @router.get("/{job_id}", response_model=JobPublic, dependencies=[require("viewer")])
-def get_job(job_id: int, session: SessionDep, response: Response) -> JobPublic:
+def get_job(job_id: IdPath, session: SessionDep, response: Response) -> JobPublic:
     row = svc.get(session, job_id)
     response.headers["ETag"] = etag(row.revision)
     return job_public(session, row)
 
 
 @router.put("/{job_id}", response_model=JobPublic, dependencies=[require("technician")])
-def replace_job(job_id: int, body: JobUpdate, session: SessionDep, if_match: IfMatchDep,
+def replace_job(job_id: IdPath, body: JobUpdate, session: SessionDep, if_match: IfMatchDep,
                 response: Response) -> JobPublic:
     """Replace the job's fields; runs already queued keep their snapshot."""
     row = svc.replace(session, job_id, if_match=if_match, **dict(body))
@@ -74,7 +74,7 @@ def replace_job(job_id: int, body: JobUpdate, session: SessionDep, if_match: IfM
 
 
 @router.post("/{job_id}/retire", response_model=JobPublic, dependencies=[require("technician")])
-def retire_job(job_id: int, session: SessionDep,
+def retire_job(job_id: IdPath, session: SessionDep,
                body: RetireRequest | None = None) -> JobPublic:
     """Hide from lists (``retired: false`` restores); nothing is deleted."""
     return job_public(session, svc.set_retired(session, job_id, (body or RetireRequest()).retired))
@@ -82,7 +82,7 @@ def retire_job(job_id: int, session: SessionDep,
 
 @router.post("/{job_id}/runs", status_code=status.HTTP_202_ACCEPTED, response_model=RunPublic,
              dependencies=[require("technician")])
-def queue_run(job_id: int, session: SessionDep, settings: SettingsDep, response: Response,
+def queue_run(job_id: IdPath, session: SessionDep, settings: SettingsDep, response: Response,
               principal: CurrentPrincipal, audit: AuditDep,
               body: RunCreate | None = None) -> RunPublic:
     """Queue a run with its snapshot (202). Without ``rig``: the only registered rig, else 422

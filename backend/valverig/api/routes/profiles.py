@@ -8,7 +8,7 @@ from fastapi import APIRouter, Depends, Query, Request, Response, status
 from fastapi.responses import PlainTextResponse
 
 from valverig.api.audit_trail import AuditDep
-from valverig.api.deps import IfMatchDep, SessionDep, etag
+from valverig.api.deps import IdPath, IfMatchDep, OffsetQuery, SessionDep, etag
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.common import Page, RetireRequest
 from valverig.api.schemas.profiles import (
@@ -68,7 +68,7 @@ def list_profiles(
     name: Annotated[str | None, Query(max_length=200)] = None,
     latest: Annotated[bool, Query(description="only the newest version of each name")] = False,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: OffsetQuery = 0,
 ) -> Page[ProfileSummary]:
     """Profile versions without their curves (GET /profiles/{id} has them)."""
     rows, total = svc.list_(session, include_retired=include_retired, name=name,
@@ -156,7 +156,7 @@ def import_profile(
 
 
 @router.get("/{profile_id}", response_model=ProfilePublic, dependencies=[require("viewer")])
-def get_profile(profile_id: int, session: SessionDep, response: Response) -> ProfilePublic:
+def get_profile(profile_id: IdPath, session: SessionDep, response: Response) -> ProfilePublic:
     row = svc.get(session, profile_id)
     response.headers["ETag"] = etag(row.version)
     return public(row, svc.is_latest(session, row))
@@ -164,7 +164,7 @@ def get_profile(profile_id: int, session: SessionDep, response: Response) -> Pro
 
 @router.put("/{profile_id}", status_code=status.HTTP_201_CREATED, response_model=ProfilePublic,
             dependencies=[require("technician")])
-def new_profile_version(profile_id: int, body: ProfileUpdate, session: SessionDep,
+def new_profile_version(profile_id: IdPath, body: ProfileUpdate, session: SessionDep,
                         if_match: IfMatchDep, response: Response,
                         audit: AuditDep) -> ProfilePublic:
     """Version n+1 under the same name (201, new id); ``If-Match`` with the version the edit
@@ -182,7 +182,7 @@ def new_profile_version(profile_id: int, body: ProfileUpdate, session: SessionDe
 @router.get("/{profile_id}/csv", response_class=PlainTextResponse,
             responses={200: {"content": {"text/csv": {}}}},
             dependencies=[require("viewer")])
-def profile_csv(profile_id: int, session: SessionDep) -> PlainTextResponse:
+def profile_csv(profile_id: IdPath, session: SessionDep) -> PlainTextResponse:
     row = svc.get(session, profile_id)
     filename = f"{row.name}-v{row.version}.csv".replace('"', "")
     return PlainTextResponse(
@@ -193,7 +193,7 @@ def profile_csv(profile_id: int, session: SessionDep) -> PlainTextResponse:
 
 @router.post("/{profile_id}/retire", response_model=ProfileSummary,
              dependencies=[require("technician")])
-def retire_profile(profile_id: int, session: SessionDep,
+def retire_profile(profile_id: IdPath, session: SessionDep,
                    body: RetireRequest | None = None) -> ProfileSummary:
     """Hide a version from lists (``retired: false`` restores it); nothing is deleted."""
     row = svc.set_retired(session, profile_id, (body or RetireRequest()).retired)

@@ -6,7 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Path, Query, Response, status
 
-from valverig.api.deps import IfMatchDep, SessionDep, etag
+from valverig.api.deps import IfMatchDep, OffsetQuery, SessionDep, etag
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.common import Page
 from valverig.api.schemas.rigs import RIG_NAME_PATTERN, RigPublic, RigPut
@@ -29,7 +29,7 @@ def rig_public(row: Rig) -> RigPublic:
 
 @router.get("", response_model=Page[RigPublic], dependencies=[require("viewer")])
 def list_rigs(session: SessionDep, limit: Annotated[int, Query(ge=1, le=500)] = 50,
-              offset: Annotated[int, Query(ge=0)] = 0) -> Page[RigPublic]:
+              offset: OffsetQuery = 0) -> Page[RigPublic]:
     rows, total = svc.list_(session, limit=limit, offset=offset)
     return Page(items=[rig_public(r) for r in rows], total=total, limit=limit, offset=offset)
 

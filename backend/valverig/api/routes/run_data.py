@@ -8,7 +8,7 @@ from typing import Annotated
 from fastapi import APIRouter, Header, Query, Request
 from fastapi.responses import JSONResponse, Response, StreamingResponse
 
-from valverig.api.deps import SessionDep
+from valverig.api.deps import IdPath, SessionDep
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.run_events import json_values, run_events
 from valverig.api.schemas.run_data import TraceWindow
@@ -33,7 +33,7 @@ def _channel_list(values: list[str] | None) -> list[str] | None:
 @router.get("/{run_id}/trace", response_model=TraceWindow, responses=_NOT_FOUND,
             dependencies=[require("viewer")])
 def get_trace(
-    run_id: int,
+    run_id: IdPath,
     session: SessionDep,
     channels: Annotated[list[str] | None, Query(description="channel names, comma-separated "
                         "or repeated; default all (time_s always comes first)")] = None,
@@ -57,7 +57,7 @@ def get_trace(
 
 @router.get("/{run_id}/trace.csv", response_class=StreamingResponse, dependencies=[
     require("viewer")], responses={200: {"content": {"text/csv": {}}}, **_NOT_FOUND})
-def get_trace_csv(run_id: int, request: Request, session: SessionDep) -> StreamingResponse:
+def get_trace_csv(run_id: IdPath, request: Request, session: SessionDep) -> StreamingResponse:
     """The whole trace at full resolution, streamed chunk by chunk. One header row names
     each column with its unit in brackets (``time_s [s],angle_deg [deg],torque_nm [N·m],
     ...``), then one row per sample (comma-separated, ``.`` decimal point, CRLF line ends,
@@ -95,7 +95,7 @@ def _after_seq(last_event_id: str | None) -> int:
 @router.get("/{run_id}/events", response_class=StreamingResponse, dependencies=[
     require("viewer")], responses={200: {"content": {"text/event-stream": {}}}, **_NOT_FOUND})
 def get_run_events(
-    run_id: int,
+    run_id: IdPath,
     request: Request,
     session: SessionDep,
     last_event_id: Annotated[str | None, Header(alias="Last-Event-ID", description="resume "
@@ -116,7 +116,7 @@ def get_run_events(
 @router.get(f"/{{run_id}}/{CAN_LOG}", response_class=Response, dependencies=[
     require("viewer")], responses={200: {"content": {"application/octet-stream": {}}},
                                    **_NOT_FOUND})
-def get_can_log(run_id: int, session: SessionDep) -> Response:
+def get_can_log(run_id: IdPath, session: SessionDep) -> Response:
     """The run's raw CAN traffic (python-can BLF), decodable with ``rig.dbc``; 404 when the
     run has none (yet: its worker stores it when the run ends)."""
     art = artifacts.get(session, run_id=run_id, kind=CAN_LOG)

@@ -5,12 +5,12 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Annotated, get_args
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Depends, Query
 from pydantic import AfterValidator, BeforeValidator
 
-from valverig.api.deps import SessionDep
+from valverig.api.deps import IdPath, OffsetQuery, SessionDep
 from valverig.api.routing import StrictJSONRoute
-from valverig.api.schemas.common import Page
+from valverig.api.schemas.common import MAX_ID, Page
 from valverig.api.schemas.runs import RunPublic, RunStatus, RunSummary, Verdict
 from valverig.api.security import require
 from valverig.db import runs as svc
@@ -66,42 +66,52 @@ def _split(values: list[str] | None, name: str, allowed: object) -> list[str] | 
     return out
 
 
-@router.get("", response_model=Page[RunSummary], dependencies=[require("viewer")])
-def list_runs(
-    session: SessionDep,
+def archive_filter(
     status: Annotated[list[str] | None, Query(description="queued, running, finished, "
                       "aborted, cancelled; repeatable or comma-separated")] = None,
     verdict: Annotated[list[str] | None, Query(description="pass, marginal, fail; repeatable "
                        "or comma-separated")] = None,
-    device: Annotated[int | None, Query(description="device id")] = None,
-    profile: Annotated[int | None, Query(description="profile version id")] = None,
+    device: Annotated[int | None, Query(ge=1, le=MAX_ID, description="device id")] = None,
+    profile: Annotated[int | None, Query(ge=1, le=MAX_ID, description="profile version id")] = None,
     profile_name: Annotated[str | None, Query(description="all versions of a profile")] = None,
-    job: Annotated[int | None, Query(description="job id")] = None,
+    job: Annotated[int | None, Query(ge=1, le=MAX_ID, description="job id")] = None,
     rig: Annotated[str | None, Query(description="rig name")] = None,
     since: Annotated[Instant | None, Query(description="queued at or after (ISO 8601)")] = None,
     until: Annotated[Instant | None, Query(description="queued before (ISO 8601)")] = None,
-    sort: Annotated[str, Query(description="comma-separated fields of id, queued_at, "
-                               "started_at, finished_at, status, verdict; - for descending",
+) -> svc.RunFilter:
+    """The archive's filters (GET /runs and GET /runs.csv)."""
+    return svc.RunFilter(status=_split(status, "status", RunStatus),
+                         verdict=_split(verdict, "verdict", Verdict), device=device,
+                         profile=profile, profile_name=profile_name, job=job, rig=rig,
+                         since=since, until=until)
+
+
+ArchiveFilter = Annotated[svc.RunFilter, Depends(archive_filter)]
+SORT_DESCRIPTION = ("comma-separated fields of id, queued_at, started_at, finished_at, "
+                    "status, verdict; - for descending")
+
+
+@router.get("", response_model=Page[RunSummary], dependencies=[require("viewer")])
+def list_runs(
+    session: SessionDep,
+    filters: ArchiveFilter,
+    sort: Annotated[str, Query(description=SORT_DESCRIPTION,
                                max_length=200)] = svc.DEFAULT_SORT,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: OffsetQuery = 0,
 ) -> Page[RunSummary]:
     """The archive, without snapshots (GET /runs/{id} has it)."""
-    filters = svc.RunFilter(status=_split(status, "status", RunStatus),
-                            verdict=_split(verdict, "verdict", Verdict), device=device,
-                            profile=profile, profile_name=profile_name, job=job, rig=rig,
-                            since=since, until=until)
     rows, total = svc.list_(session, filters=filters, sort=sort, limit=limit, offset=offset)
     return Page(items=[run_summary(r) for r in rows], total=total, limit=limit, offset=offset)
 
 
 @router.get("/{run_id}", response_model=RunPublic, dependencies=[require("viewer")])
-def get_run(run_id: int, session: SessionDep) -> RunPublic:
+def get_run(run_id: IdPath, session: SessionDep) -> RunPublic:
     return run_public(svc.get(session, run_id))
 
 
 @router.post("/{run_id}/cancel", response_model=RunPublic, dependencies=[require("technician")])
-def cancel_run(run_id: int, session: SessionDep) -> RunPublic:
+def cancel_run(run_id: IdPath, session: SessionDep) -> RunPublic:
     """A queued run becomes cancelled; a running one gets ``cancel_requested`` (its worker
     stops it safely); 409 for a run that has ended."""
     return run_public(svc.cancel(session, run_id))

@@ -10,7 +10,7 @@ from fastapi import APIRouter, Query, Request, Response, status
 
 from valverig.api import audit_trail
 from valverig.api.audit_trail import request_now
-from valverig.api.deps import SessionDep
+from valverig.api.deps import IdPath, OffsetQuery, SessionDep
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.accounts import TokenCreate, TokenCreated, TokenPublic
 from valverig.api.schemas.common import Page
@@ -39,7 +39,7 @@ def list_tokens(
     user: Annotated[str | None, Query(description="admins: one user's tokens")] = None,
     include_inactive: Annotated[bool, Query(description="also revoked and expired")] = False,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: OffsetQuery = 0,
 ) -> Page[TokenPublic]:
     """Your tokens; an admin sees everybody's (``user`` narrows to one)."""
     now = request_now(request)
@@ -77,7 +77,7 @@ def create_token(body: TokenCreate, request: Request, response: Response,
 
 
 @router.delete("/{token_id}", response_model=TokenPublic, dependencies=[require("viewer")])
-def revoke_token(token_id: int, request: Request, session: SessionDep,
+def revoke_token(token_id: IdPath, request: Request, session: SessionDep,
                  principal: CurrentPrincipal) -> TokenPublic:
     """Revoke one of your tokens (admins: anybody's); refused from the next request on."""
     now = request_now(request)

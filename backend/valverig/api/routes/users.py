@@ -8,7 +8,7 @@ from fastapi import APIRouter, Query, Request, Response, status
 
 from valverig.api import audit_trail
 from valverig.api.audit_trail import request_now
-from valverig.api.deps import SessionDep
+from valverig.api.deps import IdPath, OffsetQuery, SessionDep
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.accounts import UserCreate, UserPublic, UserUpdate
 from valverig.api.schemas.common import Page
@@ -20,7 +20,7 @@ router = APIRouter(prefix="/users", tags=["users"], route_class=StrictJSONRoute)
 
 @router.get("", response_model=Page[UserPublic], dependencies=[require("admin")])
 def list_users(session: SessionDep, limit: Annotated[int, Query(ge=1, le=500)] = 50,
-               offset: Annotated[int, Query(ge=0)] = 0) -> Page[UserPublic]:
+               offset: OffsetQuery = 0) -> Page[UserPublic]:
     rows, total = accounts.list_users(session, limit=limit, offset=offset)
     return Page(items=[UserPublic.model_validate(r) for r in rows], total=total, limit=limit,
                 offset=offset)
@@ -41,12 +41,12 @@ def create_user(body: UserCreate, request: Request, response: Response,
 
 
 @router.get("/{user_id}", response_model=UserPublic, dependencies=[require("admin")])
-def get_user(user_id: int, session: SessionDep) -> UserPublic:
+def get_user(user_id: IdPath, session: SessionDep) -> UserPublic:
     return UserPublic.model_validate(accounts.get_user(session, user_id))
 
 
 @router.patch("/{user_id}", response_model=UserPublic, dependencies=[require("admin")])
-def update_user(user_id: int, body: UserUpdate, request: Request,
+def update_user(user_id: IdPath, body: UserUpdate, request: Request,
                 session: SessionDep) -> UserPublic:
     """Change the role, disable (signs the user out; their tokens are refused while
     disabled) or set a new password (signs them out). The last enabled admin stays one."""

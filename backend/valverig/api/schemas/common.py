@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from datetime import UTC, datetime
-from typing import Annotated, Generic, TypeVar
+from typing import Annotated, Any, Generic, TypeVar
 
-from pydantic import BaseModel, ConfigDict, PlainSerializer
+from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, field_validator
 
 # every timestamp leaves the service as ISO 8601 with an explicit offset (+00:00)
 UtcDatetime = Annotated[
@@ -14,10 +14,36 @@ UtcDatetime = Annotated[
 ]
 
 
+# ids are INTEGER columns (32 bits on PostgreSQL): a larger number (or 0, or a negative one)
+# names nothing, and the database cannot even compare with it, so it is refused as invalid
+MAX_ID = 2**31 - 1
+# a list offset beyond any table, yet within every database's LIMIT/OFFSET range
+MAX_OFFSET = 2**31 - 1
+DbId = Annotated[int, Field(ge=1, le=MAX_ID)]
+
+
+def _has_nul(value: object) -> bool:
+    if isinstance(value, str):
+        return "\x00" in value
+    if isinstance(value, list | tuple | set | frozenset):
+        return any(_has_nul(v) for v in value)
+    if isinstance(value, dict):
+        return any(_has_nul(k) or _has_nul(v) for k, v in value.items())
+    return False
+
+
 class StrictModel(BaseModel):
-    """Input: unknown fields are refused, not dropped; NaN and infinities are refused."""
+    """Input: unknown fields are refused, not dropped; NaN and infinities are refused; so is
+    a NUL character in any text (PostgreSQL cannot store one; on SQLite it would be kept)."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, str_strip_whitespace=True)
+
+    @field_validator("*", mode="after")
+    @classmethod
+    def _no_nul(cls, value: Any) -> Any:
+        if _has_nul(value):
+            raise ValueError("must not contain a NUL character (U+0000)")
+        return value
 
 
 class PublicModel(BaseModel):

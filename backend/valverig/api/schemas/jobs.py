@@ -10,7 +10,7 @@ from valverig.criteria import Criteria
 from valverig.physics.parameters import Strategy
 from valverig.physics.sequence import Step, default_sequence
 
-from .common import PublicModel, StrictModel, UtcDatetime
+from .common import DbId, PublicModel, StrictModel, UtcDatetime
 
 Number = Annotated[float, Field(allow_inf_nan=False)]
 
@@ -18,8 +18,8 @@ Number = Annotated[float, Field(allow_inf_nan=False)]
 class JobCreate(StrictModel):
     name: str = Field(min_length=1, max_length=200)
     description: str = Field("", max_length=2000)
-    profile_id: int = Field(description="a profile version")
-    device_id: int
+    profile_id: DbId = Field(description="a profile version")
+    device_id: DbId
     strategy: Strategy
     sequence: list[Step] = Field(default_factory=default_sequence, min_length=1,
                                  max_length=1000)

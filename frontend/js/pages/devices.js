@@ -1,0 +1,58 @@
+// Devices under test: list, create, edit (every field of the API, simulation parameters as JSON).
+import { api, all, qs } from "../api.js";
+import { h, fmtNum, table } from "../dom.js";
+import { navigate } from "../router.js";
+import { can, banner, field, input, textarea, showFieldErrors, clearFieldErrors, parseJsonField } from "../ui.js";
+
+export async function devicesPage(ctx) {
+  const retired = ctx.query.get("retired") === "1";
+  const items = await all("/devices", { include_retired: retired });
+  if (!ctx.alive()) return;
+  ctx.main.append(h("h1", {}, "Devices"),
+    h("div", { class: "actions" }, can("technician") ? h("a", { class: "button", href: "/devices/new", id: "new-device" }, "New device") : null,
+      h("a", { href: `/devices${qs({ retired: retired ? "" : "1" })}` }, retired ? "hide retired" : "show retired")),
+    table(["serial", "model", "manufacturer", "actuator", "rated [N·m]", "max allowable [N·m]", "supply [bar]", "simulated"], items.map((d) => h("tr", {},
+      h("td", {}, h("a", { href: `/devices/${d.id}` }, d.serial), d.retired ? " (retired)" : ""), h("td", {}, d.model), h("td", {}, d.manufacturer),
+      h("td", {}, d.actuator_type), h("td", { class: "num" }, fmtNum(d.rated_torque_nm)), h("td", { class: "num" }, fmtNum(d.max_allowable_torque_nm)),
+      h("td", { class: "num" }, fmtNum(d.supply_pressure_bar)), h("td", {}, d.simulation ? "yes" : "no"))), { id: "devices" }));
+}
+
+const NUMBERS = ["rated_torque_nm", "max_allowable_torque_nm", "supply_pressure_bar"];
+
+export async function deviceFormPage(ctx) {
+  const dev = ctx.params[0] ? await api(`/devices/${ctx.params[0]}`) : null;
+  if (!ctx.alive()) return;
+  const writable = can("technician");
+  const ro = { disabled: !writable };
+  const form = h("form", { class: "grid card", id: "device-form" },
+    field("Serial", input("serial", dev?.serial, { required: true, ...ro })),
+    field("Model", input("model", dev?.model, { required: true, ...ro })),
+    field("Manufacturer", input("manufacturer", dev?.manufacturer, { required: true, ...ro })),
+    field("Actuator type", input("actuator_type", dev?.actuator_type ?? "scotch_yoke", { required: true, ...ro }), "scotch_yoke, rack_and_pinion, electric"),
+    field("Rated torque", input("rated_torque_nm", dev?.rated_torque_nm, { type: "number", step: "any", ...ro }), "N·m"),
+    field("Maximum allowable torque", input("max_allowable_torque_nm", dev?.max_allowable_torque_nm, { type: "number", step: "any", ...ro }), "N·m"),
+    field("Supply pressure", input("supply_pressure_bar", dev?.supply_pressure_bar, { type: "number", step: "any", ...ro }), "bar"),
+    field("Description", textarea("description", dev?.description, { style: "min-height:50px", ...ro })),
+    field("Simulation parameters (PositionerParameters, JSON)", textarea("simulation", dev?.simulation ? JSON.stringify(dev.simulation, null, 2) : "", { style: "min-height:200px", ...ro }), "empty: none; missing keys take the defaults"),
+    writable ? h("div", { class: "wide actions" }, h("button", { type: "submit", id: "device-save" }, dev ? "Save" : "Create"),
+      dev ? h("button", { type: "button", class: "secondary", onclick: retire }, dev.retired ? "Restore" : "Retire") : null,
+      h("a", { href: "/devices" }, "Cancel")) : null);
+  form.addEventListener("submit", async (e) => {
+    e.preventDefault(); clearFieldErrors(form);
+    try {
+      const body = {};
+      for (const n of ["serial", "model", "manufacturer", "actuator_type", "description"]) body[n] = form[n].value;
+      for (const n of NUMBERS) body[n] = form[n].value === "" ? null : Number(form[n].value);
+      body.simulation = parseJsonField(form, "simulation", { optional: true });
+      const d = dev ? await api(`/devices/${dev.id}`, { method: "PUT", body, headers: { "If-Match": `"${dev.revision}"` } })
+        : await api("/devices", { method: "POST", body });
+      navigate(`/devices/${d.id}`);
+      banner(`Device ${d.serial} saved.`, "info");
+    } catch (err) { if (err.status === 422) showFieldErrors(form, err); else banner(err.message); }
+  });
+  async function retire() {
+    try { await api(`/devices/${dev.id}/retire`, { method: "POST", body: { retired: !dev.retired } }); navigate(location.pathname, { replace: true }); } catch (err) { banner(err.message); }
+  }
+  ctx.main.append(h("h1", {}, dev ? `Device ${dev.serial}` : "New device"), form,
+    dev ? h("p", {}, h("a", { href: `/archive${qs({ device: dev.id })}` }, "Runs of this device")) : null);
+}

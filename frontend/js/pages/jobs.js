@@ -1,0 +1,82 @@
+// Test jobs: list, view (start a run on a chosen rig), create, edit with every field of the API.
+import { api, all, qs } from "../api.js";
+import { h, fmtDuration, table, dl } from "../dom.js";
+import { navigate } from "../router.js";
+import { can, banner, field, input, textarea, select, showFieldErrors, clearFieldErrors, parseJsonField } from "../ui.js";
+
+const STRATEGIES = [["pressure_limitation", "B: pressure limitation"], ["flow_control", "A: flow control"]];
+const DEFAULT_SEQUENCE = [{ type: "stroke" }];
+const DEFAULT_CRITERIA = { torque_rms_error_pct: { max: 5, marginal_above: 4 }, torque_peak_error_pct: { max: 15 }, stroke_time_s: { min: 8, max: 14 }, final_position_error_deg: { max: 1 } };
+
+export async function jobsPage(ctx) {
+  const retired = ctx.query.get("retired") === "1";
+  const [jobs, profiles, devices] = await Promise.all([all("/jobs", { include_retired: retired }), all("/profiles", { include_retired: true }), all("/devices", { include_retired: true })]);
+  if (!ctx.alive()) return;
+  const pn = Object.fromEntries(profiles.map((p) => [p.id, `${p.name} v${p.version}`]));
+  const dn = Object.fromEntries(devices.map((d) => [d.id, d.serial]));
+  ctx.main.append(h("h1", {}, "Jobs"),
+    h("div", { class: "actions" }, can("technician") ? h("a", { class: "button", href: "/jobs/new", id: "new-job" }, "New job") : null,
+      h("a", { href: `/jobs${qs({ retired: retired ? "" : "1" })}` }, retired ? "hide retired" : "show retired")),
+    table(["name", "profile", "device", "strategy", "duration", "criteria"], jobs.map((j) => h("tr", {},
+      h("td", {}, h("a", { href: `/jobs/${j.id}` }, j.name), j.retired ? " (retired)" : ""), h("td", {}, pn[j.profile_id] || j.profile_id), h("td", {}, dn[j.device_id] || j.device_id),
+      h("td", {}, j.strategy), h("td", {}, fmtDuration(j.sequence_duration_s)), h("td", {}, j.criteria_text.join("; ")))), { id: "jobs" }));
+}
+
+export async function jobPage(ctx) {
+  const [job, rigs] = await Promise.all([api(`/jobs/${ctx.params[0]}`), all("/rigs")]);
+  const [profile, device] = await Promise.all([api(`/profiles/${job.profile_id}`).catch(() => null), api(`/devices/${job.device_id}`).catch(() => null)]);
+  if (!ctx.alive()) return;
+  const rigSel = select("rig", rigs.map((r) => [r.name, `${r.name} (${r.status})`]), rigs.find((r) => r.status === "idle")?.name, { id: "run-rig" });
+  const start = h("button", { id: "start-run", onclick: startRun }, "Start run");
+  ctx.main.append(h("h1", {}, `Job: ${job.name}`), h("p", {}, job.description),
+    can("technician") ? h("div", { class: "card actions", id: "start-card" }, h("label", { for: "run-rig" }, "Rig"), rigSel, start,
+      h("a", { class: "button secondary", href: `/jobs/${job.id}/edit`, id: "edit-job" }, "Edit"),
+      h("button", { class: "secondary", onclick: retire }, job.retired ? "Restore" : "Retire")) : null,
+    h("div", { class: "card" }, dl([
+      ["profile", profile ? h("a", { href: `/profiles/${profile.id}` }, `${profile.name} v${profile.version}`) : String(job.profile_id)],
+      ["device", device ? h("a", { href: `/devices/${device.id}` }, `${device.serial} (${device.model})`) : String(job.device_id)],
+      ["strategy", job.strategy], ["duration", fmtDuration(job.sequence_duration_s)], ["revision", String(job.revision)],
+      ["criteria", h("ul", {}, job.criteria_text.map((t) => h("li", {}, t)))],
+    ])),
+    h("h2", {}, "Sequence"), h("pre", {}, JSON.stringify(job.sequence, null, 2)),
+    h("h2", {}, "Controller overrides"), h("pre", {}, JSON.stringify(job.controller_overrides, null, 2)),
+    h("p", {}, h("a", { href: `/archive${qs({ job: job.id })}` }, "Runs of this job")));
+
+  async function startRun() {
+    start.disabled = true;
+    try {
+      const run = await api(`/jobs/${job.id}/runs`, { method: "POST", body: { rig: rigSel.value } });
+      navigate(`/runs/${run.id}`);
+    } catch (err) { banner(err.message); start.disabled = false; }
+  }
+  async function retire() {
+    try { await api(`/jobs/${job.id}/retire`, { method: "POST", body: { retired: !job.retired } }); navigate(location.pathname, { replace: true }); } catch (err) { banner(err.message); }
+  }
+}
+
+export async function jobFormPage(ctx) {
+  if (!can("technician")) { ctx.main.append(h("p", {}, "Your role cannot create or edit jobs.")); return; }
+  const [job, profiles, devices] = await Promise.all([ctx.params[0] ? api(`/jobs/${ctx.params[0]}`) : null, all("/profiles", { latest: true }), all("/devices")]);
+  if (!ctx.alive()) return;
+  const pid = job?.profile_id ?? (Number(ctx.query.get("profile")) || profiles[0]?.id);
+  const form = h("form", { class: "grid card", id: "job-form" },
+    field("Name", input("name", job?.name, { required: true })),
+    field("Profile", select("profile_id", profiles.map((p) => [p.id, `${p.name} v${p.version}`]), pid)),
+    field("Device", select("device_id", devices.map((d) => [d.id, `${d.serial} (${d.model})`]), job?.device_id)),
+    field("Strategy", select("strategy", STRATEGIES, job?.strategy ?? "pressure_limitation")),
+    field("Description", textarea("description", job?.description, { style: "min-height:50px" })),
+    field("Sequence (JSON list of steps)", textarea("sequence", JSON.stringify(job?.sequence ?? DEFAULT_SEQUENCE, null, 2)), "hold {duration_s}, ramp {target_deg, speed_deg_s}, stroke {speed_deg_s?, start_hold_s?, open_hold_s?}, cycles {count, dwell_s, steps?}"),
+    field("Criteria (JSON)", textarea("criteria", JSON.stringify(job?.criteria ?? DEFAULT_CRITERIA, null, 2)), "torque_rms_error_pct, torque_peak_error_pct, stroke_time_s, final_position_error_deg, overshoot_deg, peak_pressure_bar"),
+    field("Controller overrides (JSON)", textarea("controller_overrides", JSON.stringify(job?.controller_overrides ?? {}, null, 2), { style: "min-height:50px" }), "partial controller settings"),
+    h("div", { class: "wide actions" }, h("button", { type: "submit", id: "job-save" }, job ? "Save" : "Create"), h("a", { href: job ? `/jobs/${job.id}` : "/jobs" }, "Cancel")));
+  form.addEventListener("submit", async (e) => {
+    e.preventDefault(); clearFieldErrors(form);
+    try {
+      const body = { name: form.name.value, description: form.description.value, profile_id: Number(form.profile_id.value), device_id: Number(form.device_id.value),
+        strategy: form.strategy.value, sequence: parseJsonField(form, "sequence"), criteria: parseJsonField(form, "criteria"), controller_overrides: parseJsonField(form, "controller_overrides") };
+      const j = job ? await api(`/jobs/${job.id}`, { method: "PUT", body, headers: { "If-Match": `"${job.revision}"` } }) : await api("/jobs", { method: "POST", body });
+      navigate(`/jobs/${j.id}`);
+    } catch (err) { if (err.status === 422) showFieldErrors(form, err); else banner(err.message); }
+  });
+  ctx.main.append(h("h1", {}, job ? `Edit job ${job.name}` : "New job"), form);
+}
