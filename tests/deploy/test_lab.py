@@ -20,6 +20,8 @@ import httpx
 import pytest
 from compose_file import command_of, load_compose
 
+from valverig.physics.simulate import warm_up
+
 ADMIN_PASSWORD = "lab-admin-password-for-tests"
 SECRET_KEY = "lab-secret-key-for-tests-0123456789abcdef"
 
@@ -124,11 +126,14 @@ def test_the_compose_lab_runs_natively_a_job_on_each_rig(lab):
     tok = httpx.post(f"{base}/auth/token", data={"username": "admin",
                                                  "password": ADMIN_PASSWORD}, timeout=10)
     assert tok.status_code == 200, tok.text
-    c = httpx.Client(base_url=base, timeout=15,
+    c = httpx.Client(base_url=base, timeout=30,
                      headers={"Authorization": f"Bearer {tok.json()['access_token']}"})
     r = c.put("/rigs/sim-2", json={"description": "second simulated rig"})
     assert r.status_code == 201, r.text
 
+    # compile the plant and controllers once here (numba writes its cache beside the sources),
+    # so the two worker processes load it instead of both compiling on a cold cache at once
+    warm_up()
     for rig in ("sim-1", "sim-2"):
         lab.start(f"worker-{rig}", _lockstep(command_of(services[f"worker-{rig}"])))
 
@@ -141,12 +146,15 @@ def test_the_compose_lab_runs_natively_a_job_on_each_rig(lab):
     def finished() -> dict[str, dict] | None:
         for name, p in lab.procs.items():
             assert p.poll() is None, f"{name} exited:\n{lab.log(name)}"
-        got = {rig: c.get(f"/runs/{rid}").json() for rig, rid in runs.items()}
+        try:
+            got = {rig: c.get(f"/runs/{rid}").json() for rig, rid in runs.items()}
+        except httpx.TimeoutException:  # a loaded machine: ask again
+            return None
         if all(g["status"] in ("finished", "aborted", "cancelled") for g in got.values()):
             return got
         return None
 
-    done = _wait(finished, 150, "a run on each rig")
+    done = _wait(finished, 240, "a run on each rig")
     for rig, run in done.items():
         assert run["status"] == "finished", (rig, run.get("abort_reason"), lab.log(f"worker-{rig}"))
         assert run["verdict"] == "pass"

@@ -168,8 +168,6 @@ class Worker:
 
     def open(self) -> None:
         o = self.opts
-        if o.pacing == "realtime":
-            log.info("real-time loop: %s", realtime_priority())
         self.registered = False
         try:
             self.store.register_rig(o.rig)
