@@ -51,8 +51,8 @@ def _run_job(client, db, sequence: list[dict] | None = None) -> int:
     return int(r.json()["id"])
 
 
-def _work(db, *, max_runs: int = 1, pacing: str = "lockstep") -> Worker:
-    w = Worker(WorkerOptions(rig="sim-1", database_url=db.url, pacing=pacing,
+def _work(db, *, max_runs: int = 1) -> Worker:
+    w = Worker(WorkerOptions(rig="sim-1", database_url=db.url, pacing="lockstep",
                              max_runs=max_runs))
     w.open()
     return w
@@ -150,8 +150,10 @@ def test_a_backup_restores_the_run_its_trace_and_its_can_log(client, db, tmp_pat
 
 @pytest.mark.parametrize("db_kind", ["sqlite"], indirect=True)
 def test_a_sqlite_backup_taken_while_a_run_is_written_is_consistent(client, db, tmp_path):
-    run_id = _run_job(client, db, [{"type": "hold", "duration_s": 3.0}])
-    w = _work(db, pacing="realtime")
+    # lockstep, not real time: a real-time worker in this process would put the test process
+    # (and every process it starts later) under SCHED_FIFO
+    run_id = _run_job(client, db, [{"type": "hold", "duration_s": 30.0}])
+    w = _work(db)
     t = threading.Thread(target=w.serve_forever, daemon=True)
     t.start()
     try:

@@ -94,7 +94,11 @@ def test_a_silent_node_aborts_within_300_ms_with_the_safe_state_commanded(reques
     silent_at: list[float] = []
 
     def go_silent() -> None:
-        time.sleep(0.5)
+        # 0.5 s into the run itself: under load the node may take longer than that to load
+        # the run, and a node silent before the first sample is a different failure
+        end = time.monotonic() + 60.0
+        while node.periods < 500 and time.monotonic() < end:
+            time.sleep(0.005)
         silent_at.append(time.time())
         node.faults.silent = True
 

@@ -77,22 +77,6 @@ class WorkerOptions:
     standby: bool = False  # wait for a busy rig instead of refusing to start
 
 
-def realtime_priority() -> str:
-    """Ask the OS for real-time scheduling (SCHED_FIFO) for this process' threads, so other
-    programs on the rig PC cannot preempt the control loop; threads started later inherit it.
-    Falls back to a lower nice value, or nothing, where that is not permitted."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))
-        return "SCHED_FIFO 20"
-    except (AttributeError, PermissionError, OSError):
-        pass
-    try:
-        os.nice(-10)
-        return "nice -10"
-    except (AttributeError, PermissionError, OSError):
-        return "default scheduling (no permission for real-time priority)"
-
-
 class _Patient:
     """The run store as the runner sees it: artefacts wait for a restarting database."""
 
