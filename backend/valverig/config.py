@@ -42,6 +42,10 @@ class Settings(BaseSettings):
     dask_scheduler: str | None = Field(
         None, description="address of a dask scheduler for campaigns; unset: local executor"
     )
+    spool_dir: Path | None = Field(
+        None, description="where a worker spools trace chunks while the database is away "
+        "(default: valverig-spool in the system's temporary directory)"
+    )
     max_body_bytes: int = Field(
         4 * 1024 * 1024, ge=1024, description="largest request body accepted (413 beyond)"
     )

@@ -108,3 +108,46 @@ def test_a_silent_node_aborts_within_300_ms_with_the_safe_state_commanded(reques
     assert out.status == "aborted" and "stale measurements" in out.abort_reason
     safe = _safe_commands(sink.artifacts["can.blf"])
     assert safe and safe[0] - silent_at[0] < 0.3
+
+
+def test_a_bandwidth_limited_bus_carries_a_normal_run(request):
+    """The limit itself does not disturb a run: the protocol uses well under half the bus."""
+    channel = "t-faults-limited-ok"
+    node = SimulatedRigNode(channel, pacing="realtime", bus_bitrate=1_000_000).start()
+    link = RigLink(open_bus("virtual", channel, 1_000_000, limit_bandwidth=True))
+    request.addfinalizer(node.stop)
+    request.addfinalizer(link.close)
+    out = RunExecutor(link, pacing="realtime", node=node).execute(
+        6, RunSpec(sequence=[Hold(duration_s=1.0)]), MemorySink())
+    assert out.status == "finished", out.abort_reason
+
+
+def test_a_babbling_node_saturates_the_bus_and_the_run_aborts_with_a_bus_fault(request):
+    channel = "t-faults-babble"
+    node = SimulatedRigNode(channel, pacing="realtime", bus_bitrate=1_000_000).start()
+    link = RigLink(open_bus("virtual", channel, 1_000_000, limit_bandwidth=True))
+    request.addfinalizer(node.stop)
+    request.addfinalizer(link.close)
+    import threading
+
+    def babble() -> None:
+        end = time.monotonic() + 60.0
+        while node.periods < 250 and time.monotonic() < end:  # half a second into the run
+            time.sleep(0.005)
+        node.faults.babble = True
+
+    threading.Thread(target=babble, daemon=True).start()
+    t = time.monotonic()
+    out = RunExecutor(link, pacing="realtime", node=node).execute(
+        5, RunSpec(sequence=[Hold(duration_s=600.0)]), MemorySink())
+    assert time.monotonic() - t < 60
+    assert out.status == "aborted"
+    assert out.abort_reason.startswith("bus fault") and "saturated" in out.abort_reason
+    assert out.safe_command_at is not None
+    # the worker's frames cannot reach the rig on a saturated bus: the rig's own watchdog
+    # takes it to the safe state
+    end = time.monotonic() + 2.0
+    while not node.watchdog_tripped and time.monotonic() < end:
+        time.sleep(0.01)
+    assert node.watchdog_tripped and node.mode != Mode.RUN
+    node.faults.babble = False

@@ -9,10 +9,19 @@ from .codec import BusConfigError
 
 
 def open_bus(interface: str = "virtual", channel: str = "valverig", bitrate: int = 1_000_000,
-             *, receive_own_messages: bool = False, **kwargs) -> can.BusABC:
+             *, receive_own_messages: bool = False, limit_bandwidth: bool = False,
+             **kwargs) -> can.BusABC:
     """A python-can bus; interface drivers are imported lazily by python-can, so a missing
-    vendor library only breaks that interface, with a clear message."""
+    vendor library only breaks that interface, with a clear message. ``limit_bandwidth``
+    (virtual only): the bus carries ``bitrate`` bit/s and saturates like a real one
+    (:mod:`valverig.bus.medium`); off by default, because lockstep runs faster than real
+    time."""
     try:
+        if interface == "virtual" and limit_bandwidth:
+            from .medium import LimitedBus
+
+            return LimitedBus(channel, bitrate, receive_own_messages=receive_own_messages,
+                              **kwargs)
         if interface == "virtual":
             return can.Bus(interface="virtual", channel=channel,
                            receive_own_messages=receive_own_messages, **kwargs)

@@ -68,12 +68,14 @@ class Faults:
     silent: bool = False
     drop_fraction: float = 0.0  # each measurement frame is lost with this probability
     delay_s: float = 0.0  # measurement frames leave this late
+    babble: bool = False  # a faulty device floods the bus with top-priority frames
 
 
 class SimulatedRigNode:
     """A simulated rig's I/O node on virtual CAN channel ``channel``."""
 
-    def __init__(self, channel: str, *, pacing: str = "lockstep", watchdog_s: float = WATCHDOG_S):
+    def __init__(self, channel: str, *, pacing: str = "lockstep", watchdog_s: float = WATCHDOG_S,
+                 bus_bitrate: int | None = None):
         if pacing not in ("lockstep", "realtime"):
             raise ValueError("pacing must be lockstep or realtime")
         self.channel = channel
@@ -81,7 +83,10 @@ class SimulatedRigNode:
         self.watchdog_s = watchdog_s
         self.faults = Faults()
         self._codec = Codec()
-        self._bus = open_bus("virtual", channel)
+        self._bus = open_bus("virtual", channel, bus_bitrate or 1_000_000,
+                             limit_bandwidth=bus_bitrate is not None)
+        self._bus_bitrate = bus_bitrate
+        self._babbler: threading.Thread | None = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -238,7 +243,26 @@ class SimulatedRigNode:
             self._go_safe()
             self._send_status()
 
+    def _babble(self) -> None:
+        """A faulty device on the same bus, sending ID 0 (it wins every arbitration) as fast as
+        its controller lets it while the fault lasts."""
+        bus = open_bus("virtual", self.channel, self._bus_bitrate or 1_000_000,
+                       limit_bandwidth=self._bus_bitrate is not None)
+        junk = can.Message(arbitration_id=0x000, data=b"\xff" * 8, is_extended_id=False)
+        try:
+            while self.faults.babble and not self._stop.is_set():
+                try:
+                    bus.send(junk)
+                except can.CanError:
+                    time.sleep(0.0002)  # its transmit buffer is full: it retries at once
+        finally:
+            bus.shutdown()
+
     def _housekeeping(self, now: float, state: dict) -> None:
+        if self.faults.babble and (self._babbler is None or not self._babbler.is_alive()):
+            self._babbler = threading.Thread(target=self._babble, daemon=True,
+                                             name=f"babbler-{self.channel}")
+            self._babbler.start()
         interlocked = self.faults.estop or self.faults.guard_door_open
         if interlocked and self._loaded and self._mode == Mode.RUN:
             self._go_safe()

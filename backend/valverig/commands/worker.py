@@ -58,7 +58,8 @@ def worker_cmd(
     opts = WorkerOptions(rig=rig, database_url=settings.database_url,
                          simulated=not interface or (interface == "virtual" and not channel),
                          interface=interface or "virtual", channel=channel, bitrate=bitrate,
-                         pacing=pacing, lease_s=lease_s, max_runs=max_runs)
+                         pacing=pacing, lease_s=lease_s, max_runs=max_runs,
+                         spool_dir=str(settings.spool_dir) if settings.spool_dir else None)
     try:
         code = run_worker(opts)
     except (WorkerConfigError, RigBusyError, UnknownRigError) as err:

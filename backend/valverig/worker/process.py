@@ -9,10 +9,12 @@ import logging
 import os
 import signal
 import socket
+import tempfile
 import threading
 import time
 import uuid
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from sqlalchemy import bindparam, select
@@ -75,19 +77,23 @@ class WorkerOptions:
     max_runs: int | None = None
     seed: int = 1
     standby: bool = False  # wait for a busy rig instead of refusing to start
+    spool_dir: str | None = None  # trace spool during database outages (None: temp dir)
 
 
 class _Patient:
     """The run store as the runner sees it: artefacts wait for a restarting database."""
 
-    def __init__(self, store: RunStore) -> None:
+    def __init__(self, store: RunStore, spool_dir: Path) -> None:
         self._store = store
+        self._spool_dir = spool_dir
 
     def renew(self, run_id: int):
         return self._store.renew(run_id)
 
     def trace_writer(self, run_id: int, channels: list[str], units: dict[str, str]):
-        return with_database(lambda: self._store.trace_writer(run_id, channels, units),
+        spool = self._spool_dir / f"run-{run_id}-{os.getpid()}.spool"
+        return with_database(lambda: self._store.trace_writer(run_id, channels, units,
+                                                              spool_path=spool),
                              "trace writer", stop=threading.Event())
 
     def finish(self, run_id: int, **kw: Any) -> None:
@@ -117,6 +123,8 @@ class Worker:
                 f"the database schema is {cur or 'empty'}, this worker knows {head}: run "
                 "`valverig db upgrade` once, from one place, with the matching version")
         self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{opts.rig}:{uuid.uuid4().hex[:6]}"
+        self.spool_dir = Path(opts.spool_dir) if opts.spool_dir else (
+            Path(tempfile.gettempdir()) / "valverig-spool")
         self.store = RunStore(self.engine, worker_id=self.worker_id, lease_s=opts.lease_s)
         self.runs_done = 0
         self._local = threading.local()
@@ -217,7 +225,8 @@ class Worker:
                  spec.profile.name if spec.profile else "")
         t_exec = time.perf_counter()
         out = self.executor.execute(
-            claimed.run_id, spec, _Patient(self.store), criteria=snap.get("criteria"),
+            claimed.run_id, spec, _Patient(self.store, self.spool_dir),
+            criteria=snap.get("criteria"),
             device_max_torque_nm=(snap.get("device") or {}).get("max_allowable_torque_nm"))
         never = threading.Event()
         with_database(lambda: self.store.renew(claimed.run_id), "renew", stop=never)

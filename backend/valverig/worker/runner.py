@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
+import can
 import numpy as np
 
 from ..bus.codec import Distributor, Mode
@@ -349,6 +350,9 @@ class RunExecutor:
                     writer.put({c: block[:n_block, j].copy() for c, j in zip(channels, _COLS,
                                                                             strict=True)})
                     n_block = 0
+                    failed = getattr(writer, "error", None)
+                    if failed is not None:  # the trace cannot be kept: stop measuring
+                        raise AbortError(f"trace not stored: {failed}")
                 if watch.cancel.is_set():
                     raise AbortError("cancelled by the operator", status="cancelled")
                 if self.stop.is_set():
@@ -358,6 +362,10 @@ class RunExecutor:
         except AbortError as ab:
             self.command_safe(setpoint_deg=a_ref / DEG + half)
             status, reason = ab.status, ab.reason
+        except can.CanError as err:  # a command frame could not be sent
+            self.link.bus_error = err
+            self.command_safe(setpoint_deg=a_ref / DEG + half)
+            status, reason = "aborted", f"bus fault: {err}"
         except Exception as err:
             self.command_safe(setpoint_deg=a_ref / DEG + half)
             log.exception("run %s failed", run_id)
@@ -483,7 +491,8 @@ class RunExecutor:
                     positioner_setpoint_deg=setpoint_deg,
                     distributor=int(Distributor.FLOAT), mode=int(mode), counter=k))
             except Exception as err:  # keep trying until the time limit
-                log.error("depressurise command failed: %s", err)
+                if k == 0:
+                    log.error("depressurise command failed: %s", err)
             k += 1
             try:
                 s = self.link.samples.get(timeout=0.05)

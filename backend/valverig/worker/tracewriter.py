@@ -8,19 +8,23 @@ them into chunks and commits them, so the loop never waits for the database.
 
 * A chunk spans at most ``chunk_span_s`` (0.1 s) of ``time_s``: it holds the samples with
   ``t0 <= time_s < t0 + 0.1 s``, ``t0`` its first sample's time. A chunk not yet full is written
-  anyway once its first sample has waited ``flush_after_s`` (0.25 s of wall time), so live
-  viewers see data within a few hundred milliseconds even when samples arrive slowly; the
+  anyway once its first sample has waited ``flush_after_s`` (50 ms of wall time), so live
+  viewers see data within a fraction of a second even when samples arrive slowly; the
   next samples then start a new chunk.
 * Under load (a slow database, a lockstep run faster than real time) every chunk that is
   ready is written in one transaction, up to ``max_batch_chunks`` at a time.
 * Every batch is committed: what is written survives a crash of the worker and is readable
   while the run runs. Each write uses its own Session (the engine is thread-safe).
 * A transient database error (connection lost, database locked) is retried with back-off
-  while the samples stay buffered in memory (at most ``max_backlog_samples``); before a
-  retry the writer asks which chunks did reach the database, so nothing is stored twice.
-  Any other error, or overflowing the buffer, stops the writing: :attr:`error` tells, and
-  :meth:`close` raises :class:`TraceWriteError`. Not done yet: spilling the buffer to a local
-  spool file (DESIGN sec. 5) when the database stays away longer than the buffer lasts.
+  while the samples stay buffered; before a retry the writer asks which chunks did reach
+  the database, so nothing is stored twice. The buffer is bounded in memory
+  (``max_memory_samples``); when the outage lasts longer, the oldest chunks go to a local
+  spool file (``spool_path``, DESIGN sec. 5) and are written from it, in order, once the
+  database answers again. Without a spool, ``max_backlog_samples`` may wait in memory.
+* Any other error (the database refusing the data), a spool that cannot be written (disk
+  full), or overflowing the memory stops the writing: :attr:`error` tells at once (the
+  control loop polls it and aborts the run) and :meth:`close` raises
+  :class:`TraceWriteError`.
 
 Errors::
 
@@ -30,11 +34,14 @@ Errors::
 
 from __future__ import annotations
 
+import collections
+import itertools
 import logging
 import queue
 import threading
 import time
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import numpy as np
 from sqlalchemy.exc import DBAPIError, IntegrityError, OperationalError
@@ -43,14 +50,18 @@ from sqlalchemy.orm import Session, sessionmaker
 from valverig.db import traces
 from valverig.db.session import transaction
 
+from .spool import Spool
+
 log = logging.getLogger("valverig.worker.trace")
 
 TIME = "time_s"
 CHUNK_SPAN_S = 0.1
 FLUSH_AFTER_S = 0.05  # a partly filled chunk waits at most this long: live viewers stay current
 MAX_BATCH_CHUNKS = 200
-# 10 minutes at 1 kHz
+# 10 minutes at 1 kHz: without a spool, the most that waits in memory
 MAX_BACKLOG_SAMPLES = 600_000
+# with a spool, what stays in memory before the oldest chunks go to the file (1 min at 1 kHz)
+MAX_MEMORY_SAMPLES = 60_000
 RETRY_FIRST_S = 0.05
 RETRY_MAX_S = 2.0
 
@@ -80,7 +91,9 @@ class TraceWriter:
     def __init__(self, factory: sessionmaker[Session], run_id: int, channels: Sequence[str], *,
                  first_seq: int = 0, chunk_span_s: float = CHUNK_SPAN_S,
                  flush_after_s: float = FLUSH_AFTER_S, max_batch_chunks: int = MAX_BATCH_CHUNKS,
-                 max_backlog_samples: int = MAX_BACKLOG_SAMPLES) -> None:
+                 max_backlog_samples: int = MAX_BACKLOG_SAMPLES,
+                 max_memory_samples: int = MAX_MEMORY_SAMPLES,
+                 spool_path: Path | None = None) -> None:
         names = list(channels)
         if TIME not in names:
             raise ValueError(f"channels must include {TIME!r}, got {names}")
@@ -95,6 +108,10 @@ class TraceWriter:
         self._flush_after = float(flush_after_s)
         self._max_batch = int(max_batch_chunks)
         self._max_backlog = int(max_backlog_samples)
+        self._max_memory = int(max_memory_samples)
+        self._spool = Spool(spool_path, names) if spool_path is not None else None
+        self._spooled = 0  # samples in the spool file
+        self._unsure = False  # a write failed: did it commit before the error?
         self._queue: queue.SimpleQueue[object] = queue.SimpleQueue()
         self._lock = threading.Lock()  # guards everything below, shared with the thread
         self._last_t = -np.inf
@@ -149,10 +166,10 @@ class TraceWriter:
             if self._error is not None:
                 self._dropped += n
                 return
-            if self._backlog + n > self._max_backlog:
+            if self._backlog - self._spooled + n > self._max_backlog:
                 self._error = TraceWriteError(
-                    f"run {self.run_id}: more than {self._max_backlog} samples waiting for "
-                    "the database; the trace is incomplete from here on")
+                    f"run {self.run_id}: more than {self._max_backlog} samples waiting in "
+                    "memory for the database; the trace is incomplete from here on")
                 self._dropped += n
                 log.error("%s", self._error)
                 return
@@ -213,39 +230,119 @@ class TraceWriter:
     def _run(self) -> None:
         open_parts: list[dict[str, np.ndarray]] = []  # samples of the chunk being filled
         open_since = 0.0  # when its first sample arrived (monotonic)
-        ready: list[dict[str, np.ndarray]] = []
+        mem: collections.deque[dict[str, np.ndarray]] = collections.deque()  # ready, newest
+        mem_samples = 0
         stopping = False
-        while True:
-            timeout = None
-            if open_parts:
-                timeout = max(0.0, open_since + self._flush_after - time.monotonic())
-            items = self._take(timeout)
-            for item in items:
-                if item is _STOP:
-                    stopping = True
+        retry_at = 0.0  # the database is away until then (monotonic); 0: it answers
+        delay = RETRY_FIRST_S
+        try:
+            while True:
+                now = time.monotonic()
+                timeout = None
+                if open_parts:
+                    timeout = max(0.0, open_since + self._flush_after - now)
+                if retry_at:
+                    timeout = max(0.0, min(timeout if timeout is not None else 1e9,
+                                           retry_at - now))
+                if stopping:
+                    timeout = 0.0 if not retry_at else timeout
+                for item in self._take(timeout):
+                    if item is _STOP:
+                        stopping = True
+                        continue
+                    assert isinstance(item, dict)
+                    if not open_parts:
+                        open_since = time.monotonic()
+                    open_parts.append(item)
+                    done, open_parts = self._cut(open_parts)
+                    mem.extend(done)
+                    mem_samples += sum(len(d[TIME]) for d in done)
+                    if open_parts and done:
+                        open_since = time.monotonic()
+                if open_parts and (stopping or time.monotonic() >= open_since + self._flush_after):
+                    chunk = _join(open_parts)
+                    mem.append(chunk)
+                    mem_samples += len(chunk[TIME])
+                    open_parts = []
+                # an outage longer than the memory lasts: the oldest chunks go to the spool
+                while self._spool is not None and mem_samples > self._max_memory:
+                    chunk = mem.popleft()
+                    n = len(chunk[TIME])
+                    try:
+                        self._spool.append(chunk)
+                    except OSError as err:
+                        self._fail(TraceWriteError(
+                            f"run {self.run_id}: the database is unavailable and the spool file "
+                            f"{self._spool.path} cannot be written ({err.strerror or err}); the "
+                            "trace is incomplete from here on"))
+                        return
+                    mem_samples -= n
+                    with self._lock:
+                        self._spooled += n
+                    if len(self._spool) == 1:
+                        log.warning("run %s: database away for long; spooling the trace to %s",
+                                    self.run_id, self._spool.path)
+                if retry_at and time.monotonic() < retry_at:
+                    if stopping and self._abandon.is_set():
+                        self._fail(TraceWriteError(
+                            f"run {self.run_id}: the database did not come back in time "
+                            f"({self.backlog_samples} samples not written)"))
+                        return
                     continue
-                assert isinstance(item, dict)
-                if not open_parts:
-                    open_since = time.monotonic()
-                open_parts.append(item)
-                done, open_parts = self._cut(open_parts)
-                ready.extend(done)
-                if open_parts and done:
-                    open_since = time.monotonic()
-            if open_parts and (stopping or time.monotonic() >= open_since + self._flush_after):
-                ready.append(_join(open_parts))
-                open_parts = []
-            while ready:
-                batch, ready = ready[: self._max_batch], ready[self._max_batch :]
-                if not self._write(batch):
+                # write: the spool first (oldest), then memory, one batch per transaction
+                while (self._spool is not None and len(self._spool)) or mem:
+                    from_spool = self._spool is not None and len(self._spool) > 0
+                    try:
+                        batch = (self._spool.peek(self._max_batch) if from_spool
+                                 else list(itertools.islice(mem, self._max_batch)))
+                    except (OSError, ValueError) as err:
+                        self._fail(TraceWriteError(
+                            f"run {self.run_id}: the spool file {self._spool.path} cannot be "
+                            f"read back ({err}); the trace is incomplete from here on"))
+                        return
+                    result = self._write_once(batch)
+                    if result is None:  # written
+                        n = sum(len(ch[TIME]) for ch in batch)
+                        if from_spool:
+                            self._spool.pop(len(batch))
+                            with self._lock:
+                                self._spooled -= n
+                        else:
+                            for _ in batch:
+                                mem.popleft()
+                            mem_samples -= n
+                        retry_at, delay = 0.0, RETRY_FIRST_S
+                        continue
+                    if not _transient(result) or self._abandon.is_set():
+                        self._fail(result)
+                        log.error("run %s: writing trace chunks failed: %s", self.run_id, result)
+                        return
+                    log.warning("run %s: database unavailable (%s); retrying in %.2f s",
+                                self.run_id, type(result).__name__, delay)
+                    retry_at = time.monotonic() + delay
+                    delay = min(2 * delay, RETRY_MAX_S)
+                    break
+                if stopping and not retry_at and not open_parts:
                     return
-            if stopping:
-                return
+        finally:
+            if self._spool is not None:
+                keep = self.error is not None and len(self._spool) > 0
+                if keep:
+                    log.error("run %s: %d trace samples not written are kept in %s",
+                              self.run_id, self._spool.samples, self._spool.path)
+                self._spool.close(remove=not keep)
+
+    def _fail(self, err: BaseException) -> None:
+        with self._lock:
+            if self._error is None:
+                self._error = err
+        log.error("%s", err)
 
     def _take(self, timeout: float | None) -> list[object]:
         """Wait for at least one item (up to ``timeout``), then take all that are queued."""
         try:
-            items = [self._queue.get(timeout=timeout)]
+            items = [self._queue.get(timeout=timeout) if timeout != 0.0
+                     else self._queue.get_nowait()]
         except queue.Empty:
             return []
         while True:
@@ -270,47 +367,30 @@ class TraceWriter:
         rest = [{k: v[start:] for k, v in block.items()}] if start < len(t) else []
         return done, rest
 
-    def _write(self, batch: list[dict[str, np.ndarray]]) -> bool:
-        """Commit the batch (seq numbers continue the run's), retrying transient errors;
-        False when the writing has stopped for good."""
+    def _write_once(self, batch: list[dict[str, np.ndarray]]) -> BaseException | None:
+        """Commit the batch (seq numbers continue the run's) in one transaction; None when
+        written, else the error. After a failure the next attempt first asks which chunks
+        did reach the database (the commit may have succeeded before its answer was lost)."""
         with self._lock:
-            if self._error is not None:
-                return False
             first = self._next_seq
         numbered = list(enumerate(batch, start=first))
-        delay = RETRY_FIRST_S
-        retried = False
-        while True:
-            try:
-                with transaction(self._factory) as session:
-                    if retried:
-                        # the failed attempt may have committed before its answer was lost
-                        stored = traces.last_seq(session, run_id=self.run_id)
-                        numbered = [(s, ch) for s, ch in numbered if s > stored]
-                    traces.append_chunks(session, run_id=self.run_id, chunks=numbered)
-                break
-            except Exception as err:
-                if not _transient(err) or self._abandon.is_set():
-                    with self._lock:
-                        self._error = err
-                    log.error("run %s: writing trace chunks %s.. failed: %s", self.run_id,
-                              first, err)
-                    return False
-                log.warning("run %s: database unavailable (%s); retrying in %.2f s",
-                            self.run_id, type(err).__name__, delay)
-                if self._abandon.wait(delay):
-                    with self._lock:
-                        self._error = err
-                    return False
-                delay = min(2 * delay, RETRY_MAX_S)
-                retried = True
+        try:
+            with transaction(self._factory) as session:
+                if self._unsure:
+                    stored = traces.last_seq(session, run_id=self.run_id)
+                    numbered = [(s, ch) for s, ch in numbered if s > stored]
+                traces.append_chunks(session, run_id=self.run_id, chunks=numbered)
+        except Exception as err:
+            self._unsure = True
+            return err
+        self._unsure = False
         total = sum(len(ch[TIME]) for ch in batch)
         with self._lock:
             self._next_seq = first + len(batch)
             self._written += total
             self._chunks += len(batch)
             self._backlog -= total
-        return True
+        return None
 
 
 def _join(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
