@@ -6,15 +6,16 @@ simulated rig:
    frames), median of 5 page loads;
 2. the live plot's update rate during a real-time run at 500 Hz (frames drawn per second
    from the SSE stream, worst 5 s window);
-3. its JS heap during that ~76 s live run, sampled every 5 s after a forced GC, with the
-   growth rate extrapolated to a 10-minute run (measured over a shorter window: said in
-   the row).
+3. its JS heap during that live run (10 minutes by default), sampled every 30 s after a
+   forced GC: growth from the first minute to the end.
 
-Run: .venv/bin/python bench/bench_frontend.py   (writes bench/results/frontend.json)
+Run: .venv/bin/python bench/bench_frontend.py [--live-s 600]   (writes
+bench/results/frontend.json; a shorter --live-s says so in the row)
 """
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import socket
@@ -38,7 +39,7 @@ PASSWORD = "bench-frontend-password"
 # a 30 s run: hold 1 s, open and close at 180/27 deg/s, 2 s open
 STROKE_30S = [{"type": "stroke", "speed_deg_s": 180 / 27, "start_hold_s": 1.0,
                "open_hold_s": 2.0}]
-LIVE = [{"type": "cycles", "count": 3, "dwell_s": 1.5}]
+CYCLE_S = 24.0  # one default stroke cycle with its 1.5 s dwell lasts a little longer
 
 
 def _port() -> int:
@@ -132,15 +133,15 @@ def draw_time(p) -> dict:
             "met": ms < 1000 and run["status"] == "finished" and samples >= 29_000}
 
 
-def live(p) -> list[dict]:
-    """A ~76 s real-time run at the default 500 Hz, watched live: frames per second and the
-    JS heap after a forced GC every 5 s (1 kHz in real time overloads this 2-core machine's
-    simulated rig while Chromium draws: its watchdog trips)."""
+def live(p, seconds: float) -> list[dict]:
+    """A real-time run of about ``seconds`` at the default 500 Hz, watched live: frames per
+    second in every 5 s window and the JS heap after a forced GC every 30 s."""
+    seq = [{"type": "cycles", "count": max(1, math.ceil(seconds / CYCLE_S)), "dwell_s": 1.5}]
     with serve("realtime", 500) as (base, api):
         b, page = signed_in_page(p, base)
         cdp = page.context.new_cdp_session(page)
         cdp.send("Performance.enable")
-        rid = api.post(f"/jobs/{make_job(api, 'bench live', LIVE)}/runs",
+        rid = api.post(f"/jobs/{make_job(api, 'bench live', seq)}/runs",
                        json={"rig": "sim-1"}).json()["id"]
         page.goto(f"{base}/runs/{rid}")
         page.wait_for_selector("#live-torque-time canvas", timeout=60_000)
@@ -149,41 +150,51 @@ def live(p) -> list[dict]:
         rates: list[float] = []
         start = time.monotonic()
         d_prev, t_prev = page.evaluate("window.__valverigLive.draws"), time.monotonic()
+        last_heap = -1e9
         while api.get(f"/runs/{rid}").json()["status"] == "running":
             time.sleep(5)
             d, t = page.evaluate("window.__valverigLive.draws"), time.monotonic()
             if api.get(f"/runs/{rid}").json()["status"] == "running":
                 rates.append((d - d_prev) / (t - t_prev))
-            d_prev, t_prev = d, t
-            cdp.send("HeapProfiler.collectGarbage")
-            m = {x["name"]: x["value"] for x in cdp.send("Performance.getMetrics")["metrics"]}
-            heap.append((time.monotonic() - start, m["JSHeapUsedSize"] / 1e6))
+            if t - last_heap >= 30:
+                last_heap = t
+                cdp.send("HeapProfiler.collectGarbage")
+                m = {x["name"]: x["value"] for x in cdp.send("Performance.getMetrics")["metrics"]}
+                heap.append((time.monotonic() - start, m["JSHeapUsedSize"] / 1e6))
+            d_prev, t_prev = page.evaluate("window.__valverigLive.draws"), time.monotonic()
         run = api.get(f"/runs/{rid}").json()
         b.close()
-    later = [h for h in heap if h[0] >= 15] or heap
-    xs, ys = [h[0] for h in later], [h[1] for h in later]
-    mx, my = statistics.fmean(xs), statistics.fmean(ys)
-    den = sum((x - mx) ** 2 for x in xs)
-    slope = sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / den if den else 0.0
-    span = heap[-1][0] if heap else 0.0
+    span = float(run.get("expected_duration_s") or (heap[-1][0] if heap else 0.0))
+    worst_at = rates.index(min(rates)) * 5 if rates else 0
+    after_1min = [h for h in heap if h[0] >= 60] or heap
+    base_mb = after_1min[0][1] if after_1min else float("nan")
+    peak_mb = max(h[1] for h in after_1min) if after_1min else float("nan")
+    growth = heap[-1][1] - base_mb if heap else float("nan")
     rate = min(rates) if rates else 0.0
     ok = run["status"] == "finished"
     return [
         {"figure": f"live plot update rate, {span:.0f} s real-time run at 500 Hz (worst 5 s "
                    "window)", "value": f"{rate:.1f} updates/s (mean "
-                   f"{statistics.fmean(rates) if rates else 0:.1f})",
+                   f"{statistics.fmean(rates) if rates else 0:.1f}, {len(rates)} windows; worst at "
+                   f"~{worst_at} s)",
          "goal": ">= 20 updates/s", "met": ok and rate >= 20.0},
-        {"figure": f"live plot JS heap over the {span:.0f} s live run (GC'd, every 5 s; "
-                   "measured over this window, growth extrapolated to 10 min)",
-         "value": f"{heap[0][1]:.1f} -> {heap[-1][1]:.1f} MB; {slope * 60:+.2f} MB/min -> "
-                  f"{slope * 600:+.1f} MB in 10 min",
-         "goal": "no growth (< 5 MB in 10 min)", "met": ok and abs(slope * 600) < 5.0},
+        {"figure": f"live plot JS heap over the {span:.0f} s live run (after a forced GC, every "
+                   "30 s; from the first minute to the end)",
+         "value": f"{heap[0][1]:.1f} MB at start, {base_mb:.1f} MB at 1 min, peak "
+                  f"{peak_mb:.1f}, {heap[-1][1]:.1f} MB at the end ({growth:+.1f} MB)",
+         "goal": "no growth over 10 min (< 5 MB)",
+         "met": ok and span >= 600 and abs(growth) < 5.0},
     ]
 
 
 def main() -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--live-s", type=float, default=600.0, help="length of the live run")
+    args = ap.parse_args()
     with sync_playwright() as p:
-        rows = [draw_time(p), *live(p)]
+        rows = [draw_time(p), *live(p, args.live_s)]
     write("frontend", rows)
     return 0 if all(r["met"] for r in rows) else 1
 

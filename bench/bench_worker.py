@@ -77,6 +77,28 @@ def realtime(tmp: str, seconds: float) -> list[dict]:
     ]
 
 
+def machine_floor(seconds: float = 10.0) -> dict:
+    """The same deadlines kept by a bare Python thread that does nothing but sleep: what the
+    machine itself allows a real-time loop (its timer and scheduling latency)."""
+    import numpy as np
+
+    tc = 0.001
+    n = int(seconds / tc)
+    t0 = time.monotonic()
+    starts = np.empty(n)
+    for k in range(n):
+        left = t0 + k * tc - time.monotonic()
+        if left > 0:
+            time.sleep(left)
+        starts[k] = time.monotonic()
+    err = np.abs(np.diff(starts) - tc) * 1e3
+    return {"figure": f"this machine's floor: a bare Python sleep loop at 1 kHz for "
+                      f"{seconds:g} s, right after (p50 / p99 / p99.9 period error)",
+            "value": f"{np.percentile(err, 50):.3f} / {np.percentile(err, 99):.3f} / "
+                     f"{np.percentile(err, 99.9):.3f} ms",
+            "goal": "reported", "met": True}
+
+
 def sse_latency(tmp: str, seconds: float = 15.0) -> dict:
     """Sample time to receipt by an SSE client, a real-time run served by the real app."""
     import datetime as dt
@@ -151,6 +173,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         rows = [lockstep(tmp)]
         rows += realtime(tmp, args.realtime_s)
+        rows.append(machine_floor())
         rows.append(sse_latency(tmp))
     write("worker", rows)
 

@@ -1,5 +1,5 @@
 // The live view of a running run: the SSE stream (/runs/{id}/events, cookie auth, resumes with
-// Last-Event-ID), a bounded min/max buffer, and plots redrawn at 20-25 frames/s from a short
+// Last-Event-ID), a bounded min/max buffer, and plots redrawn at 20-33 frames/s from a short
 // playback queue (the trace arrives in chunks of about 0.1 s; releasing each over two frames
 // keeps the picture moving smoothly at the cost of one frame of extra delay).
 import { api } from "./api.js";
@@ -8,7 +8,7 @@ import { timePlot, xyPlot, LiveBuffer, COLOURS } from "./plots.js";
 import { can, banner } from "./ui.js";
 import { stepDurations, stepLabel } from "./sequence.js";
 
-const FRAME_MS = 40; // 25 frames/s at most: at least 20 under load
+const FRAME_MS = 30; // 33 frames/s at most: 20 or more on a busy machine
 const LAG_S = 0.1;
 const TERMINAL = new Set(["finished", "aborted", "cancelled"]);
 

@@ -14,7 +14,7 @@ import pytest
 from fakes import MemorySink
 from sqlalchemy import event, select, text
 from sqlalchemy.exc import OperationalError
-from test_tracewriter import CHANNELS, put_blocks, stored_chunks
+from test_tracewriter import CHANNELS, put_blocks, signals, stored_chunks
 
 from valverig.bus.codec import Codec, Command, Mode
 from valverig.bus.factory import open_bus
@@ -69,7 +69,10 @@ def test_a_long_outage_goes_to_the_spool_and_is_written_back_in_order(db, run_id
     try:
         w = TraceWriter(make_sessionmaker(out.engine), run_id, CHANNELS, max_memory_samples=1000,
                         spool_path=spool)
-        put_blocks(w, 6000, block=100)  # 6 s at 1 kHz, six times the memory
+        w.put(signals(100))
+        _wait(lambda: out.refused > 0, 10, "the first write to fail")
+        for start in range(100, 6000, 100):  # 6 s at 1 kHz, six times the memory
+            w.put(signals(100, start))
         _wait(lambda: w._spooled >= 4000, 10, "the spool to fill")
         assert spool.stat().st_size > 4000 * len(CHANNELS) * 4  # really on disk
         assert w.error is None and w.samples_written == 0

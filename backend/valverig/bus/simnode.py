@@ -285,8 +285,17 @@ class SimulatedRigNode:
             if spec is not None:
                 self._reset(spec)
                 next_t = time.monotonic()
-            timeout = 0.005 if self.pacing == "lockstep" else max(0.0, next_t - time.monotonic())
-            msg = self._bus.recv(timeout=min(timeout, 0.005))
+            if self.pacing == "lockstep":
+                msg = self._bus.recv(timeout=0.005)
+            else:
+                # real time: sleep to the period's deadline, then take what arrived. Blocking
+                # on the bus instead would make every command frame wake this thread (a
+                # futex wake costs the sender tens of microseconds on a virtual machine,
+                # with the GIL held) for work that waits for the deadline anyway.
+                left = next_t - time.monotonic()
+                if left > 0:
+                    time.sleep(min(left, 0.005))
+                msg = self._bus.recv(timeout=0.0)
             now = time.monotonic()
             while msg is not None:
                 frame = self._codec.decode(msg)

@@ -65,8 +65,10 @@ class _Listener(can.Listener):
             return
         del self._motion[n]
         del self._press[n]
+        now = time.monotonic()
+        self.link.last_sample_s = now
         self.link.samples.put(Sample(n, m.angle_deg, m.torque_nm, p.cap_bar, p.annulus_bar,
-                                     p.source_bar, time.monotonic()))
+                                     p.source_bar, now))
 
     def on_error(self, exc: Exception) -> None:
         self.link.bus_error = exc
@@ -123,6 +125,7 @@ class RigLink:
         self.rig_heartbeat_at = 0.0
         self.protocol_errors = 0
         self.bus_error: Exception | None = None
+        self.last_sample_s = 0.0  # when the newest complete sample arrived (monotonic)
         self._listener = _Listener(self)
         self._notifier = can.Notifier(bus, [self._listener], timeout=0.05)
         self._recorder: _Recorder | None = None

@@ -184,23 +184,17 @@ class RunExecutor:
         """Sample ``expect`` (lockstep) or the newest one by ``deadline`` (realtime)."""
         q = self.link.samples
         if self.pacing == "lockstep":
-            # the answer usually comes within ~0.2 ms: poll briefly (yielding the GIL) before
-            # sleeping on the queue, which costs a thread wake-up per period
-            spin_end = time.perf_counter() + 0.002
+            # block on the queue: a thread woken by the frame costs ~10 us here, while
+            # polling (even yielding) makes the bus threads wait for the GIL
             end = time.monotonic() + LOCKSTEP_MISS_S
             while True:
+                left = end - time.monotonic()
+                if left <= 0:
+                    raise _NoSampleError
                 try:
-                    if time.perf_counter() < spin_end:
-                        s = q.get_nowait()
-                    else:
-                        left = end - time.monotonic()
-                        if left <= 0:
-                            raise _NoSampleError
-                        s = q.get(timeout=left)
+                    s = q.get(timeout=left)
                 except queue.Empty:
-                    if time.perf_counter() < spin_end:
-                        time.sleep(0)
-                    continue
+                    raise _NoSampleError from None
                 d = (s.counter - expect) & 0xFFFF
                 if d == 0:
                     return s
@@ -210,15 +204,15 @@ class RunExecutor:
                     raise AbortError(f"stale measurements: sample counter jumped from {expect} "
                                      f"to {s.counter}")
                 # an older sample arriving late: already replaced, skip it
-        # realtime: sleep to the deadline, then take the newest sample
+        # realtime: sleep to the deadline, then take the newest sample. Neither spinning nor
+        # yielding before it helps here: measured on this project's 2-vCPU virtual machines
+        # both make it worse (a busy core is throttled by the host; a yielding loop takes
+        # the GIL from the bus threads), while the phase alignment of the deadlines
+        # (:meth:`_phase_to_rig`) keeps the other threads away from the loop's wake-up.
         assert deadline is not None
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                break
-            # sleep most of the way, then yield (never spin holding the GIL: the rig node and
-            # the bus threads need it)
-            time.sleep(left - 0.0003 if left > 0.0004 else 0)
+        left = deadline - time.monotonic()
+        if left > 0:
+            time.sleep(left)
         newest = None
         while True:
             try:
@@ -285,9 +279,11 @@ class RunExecutor:
         old_switch = sys.getswitchinterval()
         gc_was = gc.isenabled()
         try:
-            # the writer and lease threads must not hold the GIL for the default 5 ms while the
-            # loop waits for a frame
-            sys.setswitchinterval(0.0005 if self.pacing == "lockstep" else 0.0001)
+            if self.pacing == "realtime":
+                # a thread that wants the GIL waits at most this long for the loop and
+                # vice versa; lockstep keeps the default: a thread woken by a frame then runs
+                # through without being preempted, which is what throughput needs
+                sys.setswitchinterval(0.0001)
             if self.pacing == "realtime":
                 gc.collect()
                 gc.freeze()
@@ -302,7 +298,9 @@ class RunExecutor:
             self._fill(m, s0, run_rad)
             controller_init(cs, m, p, m[M_TORQUE])
             t0 = time.monotonic()
-            t0_unix = time.time()
+            if self.pacing == "realtime":
+                t0 = self._phase_to_rig(t0, tc)
+            t0_unix = time.time() + (t0 - time.monotonic())
             for k in range(prep.n_ctrl):
                 deadline = t0 + k * tc
                 try:
@@ -414,6 +412,20 @@ class RunExecutor:
             stats["t0_unix_s"] = t0_unix  # wall time of the sequence's t = 0
         return Outcome(status, verd, reason, met if samples else None, results, samples, stats,
                        time.perf_counter() - t_wall, self.safe_command_at)
+
+    def _phase_to_rig(self, now: float, tc: float) -> float:
+        """The loop's first deadline, half a period after the rig's samples arrive: each
+        period then finds a fresh sample waiting, and the bus and rig threads have done
+        their work for it before the loop wakes (no contention at the loop's deadline)."""
+        end = now + 0.05
+        rx = self.link.last_sample_s
+        while rx <= now - 2 * tc and time.monotonic() < end:  # wait for a current sample
+            time.sleep(tc / 4)
+            rx = self.link.last_sample_s
+        t0 = rx + 0.5 * tc
+        while t0 < time.monotonic() + 0.1 * tc:
+            t0 += tc
+        return t0
 
     def _precharge(self, prep, s0: Sample) -> Sample:
         """Arming (physics.md sec. 8.6): before t = 0 the node is charged to the first

@@ -265,7 +265,7 @@ class TraceWriter:
                     mem_samples += len(chunk[TIME])
                     open_parts = []
                 # an outage longer than the memory lasts: the oldest chunks go to the spool
-                while self._spool is not None and mem_samples > self._max_memory:
+                while self._spool is not None and retry_at and mem_samples > self._max_memory:
                     chunk = mem.popleft()
                     n = len(chunk[TIME])
                     try:
