@@ -172,11 +172,12 @@ def live(p, seconds: float) -> list[dict]:
     growth = heap[-1][1] - base_mb if heap else float("nan")
     rate = min(rates) if rates else 0.0
     ok = run["status"] == "finished"
+    ended = "" if ok else f" - the run ended {run['status']}: {run.get('abort_reason')}"
     return [
         {"figure": f"live plot update rate, {span:.0f} s real-time run at 500 Hz (worst 5 s "
                    "window)", "value": f"{rate:.1f} updates/s (mean "
                    f"{statistics.fmean(rates) if rates else 0:.1f}, {len(rates)} windows; worst at "
-                   f"~{worst_at} s)",
+                   f"~{worst_at} s){ended}",
          "goal": ">= 20 updates/s", "met": ok and rate >= 20.0},
         {"figure": f"live plot JS heap over the {span:.0f} s live run (after a forced GC, every "
                    "30 s; from the first minute to the end)",

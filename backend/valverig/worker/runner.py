@@ -274,7 +274,7 @@ class RunExecutor:
         kinds = prep.seg[0]
         a_ref = float(p["alpha_c"])
         self._last_counter = 0
-        self._stale = 0
+        self._counter_at = time.monotonic()  # when the sample counter last moved
         t0_unix: float | None = None
         old_switch = sys.getswitchinterval()
         gc_was = gc.isenabled()
@@ -301,6 +301,7 @@ class RunExecutor:
             if self.pacing == "realtime":
                 t0 = self._phase_to_rig(t0, tc)
             t0_unix = time.time() + (t0 - time.monotonic())
+            self._counter_at = max(t0, time.monotonic())
             for k in range(prep.n_ctrl):
                 deadline = t0 + k * tc
                 try:
@@ -316,14 +317,17 @@ class RunExecutor:
                                          f"{quiet * 1e3:.0f} ms") from None
                 if self.pacing == "realtime":
                     starts.append(time.monotonic())
+                    now = time.monotonic()
                     if (s.counter - self._last_counter) & 0xFFFF == 0:
-                        self._stale += 1
-                        if self._stale * tc >= REALTIME_STALE_S:
+                        # wall time, not periods: a loop catching up after an overrun runs
+                        # many periods at once, each finding the same sample
+                        quiet = now - self._counter_at
+                        if quiet >= REALTIME_STALE_S:
                             raise AbortError(
                                 "stale measurements: no new sample from the rig for "
-                                f"{self._stale} periods (counter {s.counter})")
+                                f"{quiet * 1e3:.0f} ms (counter {s.counter})")
                     else:
-                        self._stale = 0
+                        self._counter_at = now
                 self._last_counter = s.counter
                 last = s
                 self._check_link()
