@@ -8,6 +8,7 @@ to receipt) under 500 ms. Bounded in count and time; talks to 127.0.0.1 only.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import json
 import os
 import socket
@@ -73,23 +74,28 @@ def main() -> None:
             time.sleep(0.25)
         t_end = time.monotonic() + args.seconds
         lat: list[float] = []
-        lock = threading.Lock()
+        sse: list[tuple[float, float]] = []
 
-        def poller(i: int) -> None:
-            cl = httpx.Client(base_url=base, headers=h, timeout=10)
+        # the clients are asyncio tasks on one event loop in their own thread: 50 client
+        # threads would measure this process' GIL as much as the service
+        async def poller(cl: httpx.AsyncClient, i: int) -> None:
             rid = runs[i % len(runs)]
+            await asyncio.sleep(0.5 * i / args.clients)  # spread over the 0.5 s period
             nxt = time.monotonic()
             while time.monotonic() < t_end:
                 t0 = time.perf_counter()
-                r = cl.get(f"/runs/{rid}")
+                r = await cl.get(f"/runs/{rid}")
                 dt = time.perf_counter() - t0
                 if r.status_code == 200:
-                    with lock:
-                        lat.append(dt)
+                    lat.append(dt)
                 nxt += 0.5
-                time.sleep(max(0.0, nxt - time.monotonic()))
+                await asyncio.sleep(max(0.0, nxt - time.monotonic()))
 
-        sse: list[tuple[float, float]] = []
+        async def clients() -> None:
+            limits = httpx.Limits(max_connections=args.clients + 5)
+            async with httpx.AsyncClient(base_url=base, headers=h, timeout=10,
+                                         limits=limits) as cl:
+                await asyncio.gather(*(poller(cl, i) for i in range(args.clients)))
 
         def viewer() -> None:
             with httpx.stream("GET", f"{base}/runs/{runs[0]}/events", headers=h,
@@ -103,16 +109,19 @@ def main() -> None:
                     elif line.startswith("data:") and ev == "samples":
                         sse.append((time.time(), json.loads(line[5:])["channels"]["time_s"][-1]))
 
-        threads = [threading.Thread(target=poller, args=(i,), daemon=True)
-                   for i in range(args.clients)]
-        threads.append(threading.Thread(target=viewer, daemon=True))
+        threads = [threading.Thread(target=lambda: asyncio.run(clients()), daemon=True),
+                   threading.Thread(target=viewer, daemon=True)]
         for t in threads:
             t.start()
         for t in threads:
             t.join(timeout=args.seconds + 30)
         for i in runs:
             c.post(f"/runs/{i}/cancel")
-        time.sleep(2.0)
+        for _ in range(120):  # the start time is stored with the run's outcome
+            if c.get(f"/runs/{runs[0]}").json()["status"] in ("finished", "aborted",
+                                                               "cancelled"):
+                break
+            time.sleep(0.25)
         t0 = (c.get(f"/runs/{runs[0]}").json().get("loop_timing") or {}).get("t0_unix_s")
         a = np.array(lat)
         rows = [{"figure": f"GET /runs/{{id}}, {args.clients} clients at 2 Hz, 3 real-time "

@@ -5,6 +5,7 @@ the safe state is always commanded."""
 from __future__ import annotations
 
 import io
+import threading
 import time
 
 import can
@@ -82,27 +83,38 @@ def test_delayed_frames_complete(rig):
     assert out.status == "finished", out.abort_reason
 
 
-def test_a_silent_node_aborts_within_300_ms_with_the_safe_state_commanded(request):
-    channel = "t-faults-silent-rt"
-    node = SimulatedRigNode(channel, pacing="realtime").start()
-    link = RigLink(open_bus("virtual", channel))
+def _realtime_rig(request, channel: str, bitrate: int | None = None):
+    """A real-time simulated node and the worker's link on ``channel`` (a bandwidth-limited
+    bus when ``bitrate`` is given)."""
+    node = SimulatedRigNode(channel, pacing="realtime", bus_bitrate=bitrate).start()
+    link = RigLink(open_bus("virtual", channel, bitrate or 1_000_000,
+                            limit_bandwidth=bitrate is not None))
     request.addfinalizer(node.stop)
     request.addfinalizer(link.close)
-    sink = MemorySink()
-    import threading
+    return node, link
 
-    silent_at: list[float] = []
 
-    def go_silent() -> None:
-        # 0.5 s into the run itself: under load the node may take longer than that to load
-        # the run, and a node silent before the first sample is a different failure
+def _inject_after(node: SimulatedRigNode, periods: int, fault: str) -> list[float]:
+    """Set ``node.faults.<fault>`` once the node has run ``periods`` periods of the run (not
+    a wall-clock delay: under load the node may take long to load the run); returns the list
+    that gets the fault's wall time."""
+    at: list[float] = []
+
+    def go() -> None:
         end = time.monotonic() + 60.0
-        while node.periods < 500 and time.monotonic() < end:
+        while node.periods < periods and time.monotonic() < end:
             time.sleep(0.005)
-        silent_at.append(time.time())
-        node.faults.silent = True
+        at.append(time.time())
+        setattr(node.faults, fault, True)
 
-    threading.Thread(target=go_silent, daemon=True).start()
+    threading.Thread(target=go, daemon=True).start()
+    return at
+
+
+def test_a_silent_node_aborts_within_300_ms_with_the_safe_state_commanded(request):
+    node, link = _realtime_rig(request, "t-faults-silent-rt")
+    sink = MemorySink()
+    silent_at = _inject_after(node, 500, "silent")
     out = RunExecutor(link, pacing="realtime", node=node).execute(
         4, RunSpec(sequence=[Hold(duration_s=600.0)]), sink)
     assert out.status == "aborted" and "stale measurements" in out.abort_reason
@@ -112,31 +124,15 @@ def test_a_silent_node_aborts_within_300_ms_with_the_safe_state_commanded(reques
 
 def test_a_bandwidth_limited_bus_carries_a_normal_run(request):
     """The limit itself does not disturb a run: the protocol uses well under half the bus."""
-    channel = "t-faults-limited-ok"
-    node = SimulatedRigNode(channel, pacing="realtime", bus_bitrate=1_000_000).start()
-    link = RigLink(open_bus("virtual", channel, 1_000_000, limit_bandwidth=True))
-    request.addfinalizer(node.stop)
-    request.addfinalizer(link.close)
+    node, link = _realtime_rig(request, "t-faults-limited-ok", 1_000_000)
     out = RunExecutor(link, pacing="realtime", node=node).execute(
         6, RunSpec(sequence=[Hold(duration_s=1.0)]), MemorySink())
     assert out.status == "finished", out.abort_reason
 
 
 def test_a_babbling_node_saturates_the_bus_and_the_run_aborts_with_a_bus_fault(request):
-    channel = "t-faults-babble"
-    node = SimulatedRigNode(channel, pacing="realtime", bus_bitrate=1_000_000).start()
-    link = RigLink(open_bus("virtual", channel, 1_000_000, limit_bandwidth=True))
-    request.addfinalizer(node.stop)
-    request.addfinalizer(link.close)
-    import threading
-
-    def babble() -> None:
-        end = time.monotonic() + 60.0
-        while node.periods < 250 and time.monotonic() < end:  # half a second into the run
-            time.sleep(0.005)
-        node.faults.babble = True
-
-    threading.Thread(target=babble, daemon=True).start()
+    node, link = _realtime_rig(request, "t-faults-babble", 1_000_000)
+    _inject_after(node, 250, "babble")  # half a second into the run
     t = time.monotonic()
     out = RunExecutor(link, pacing="realtime", node=node).execute(
         5, RunSpec(sequence=[Hold(duration_s=600.0)]), MemorySink())
