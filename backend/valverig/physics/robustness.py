@@ -22,6 +22,7 @@ import numpy as np
 from .parameters import ControllerSettings, PositionerParameters, RigParameters
 from .profiles import TorqueProfile, builtin_profile, pressure_needs
 from .record import SimOptions
+from .sequence import Step, default_sequence
 from .simulate import RunSpec, SimResult, simulate_batch
 
 VERDICTS = ("robust", "less_sensitive", "sensitive", "very_sensitive")
@@ -36,6 +37,8 @@ class Base:
     rig: RigParameters = field(default_factory=RigParameters)
     positioner: PositionerParameters = field(default_factory=PositionerParameters)
     controller: ControllerSettings = field(default_factory=ControllerSettings)
+    # the test sequence of every run (default: the nominal open+close stroke, sec. 8.6)
+    sequence: tuple[Step, ...] = field(default_factory=lambda: tuple(default_sequence()))
 
 
 Apply = Callable[[Base, str, float | None], RunSpec]
@@ -59,6 +62,7 @@ def _spec(base: Base, strategy: str, **kw) -> RunSpec:
         rig=kw.get("rig", base.rig),
         positioner=kw.get("positioner", base.positioner),
         controller=kw.get("controller", base.controller),
+        sequence=list(base.sequence),
     )
 
 
@@ -170,7 +174,12 @@ def _with_seed(spec: RunSpec, seed: int) -> RunSpec:
 
 
 @dataclass(frozen=True)
-class _Job:
+class Job:
+    """One run of the study: nominal (row -1), a paired extreme or a Monte Carlo sample.
+    Its factor and noise seed depend only on (study seed, row, index), never on the order
+    in which runs are executed or on how they are split into chunks."""
+
+
     row: int  # -1 = nominal
     strategy: str
     kind: str  # "nominal" | "extreme" | "sample"
@@ -179,28 +188,43 @@ class _Job:
     seed: int
 
 
-def plan(samples: int, seed: int, strategies: tuple[str, ...], base: Base,
-         rows: tuple[Row, ...] = ROWS) -> tuple[list[_Job], list[RunSpec]]:
-    """Every run of the study, in a fixed order: the numbers depend only on (samples, seed)."""
-    jobs: list[_Job] = []
-    specs: list[RunSpec] = []
+_Job = Job
+
+
+def plan_jobs(samples: int, seed: int, strategies: tuple[str, ...],
+              rows: tuple[Row, ...] = ROWS) -> list[Job]:
+    """Every run of the study, in a fixed order: the numbers depend only on (samples, seed).
+    Sample i of row r draws its factor as the i-th draw of a generator seeded (seed, r) and
+    its noise seed from (seed, r, i)."""
+    jobs: list[Job] = []
     for s in strategies:
         for sd in EXTREME_SEEDS:
-            jobs.append(_Job(-1, s, "nominal", 0, 1.0, sd))
-            specs.append(_with_seed(_spec(base, s), sd))
+            jobs.append(Job(-1, s, "nominal", 0, 1.0, sd))
     for r, row in enumerate(rows):
         gen = np.random.default_rng([seed, r])
         factors = [row.sample(gen) for _ in range(samples)]
         for s in strategies:
             for e, f in enumerate(row.extremes):
                 for sd in EXTREME_SEEDS:
-                    jobs.append(_Job(r, s, "extreme", e, f, sd))
-                    specs.append(_with_seed(row.apply(base, s, f), sd))
+                    jobs.append(Job(r, s, "extreme", e, f, sd))
             for i, f in enumerate(factors):
                 sd = seed * 100_003 + r * 10_007 + i + 1
-                jobs.append(_Job(r, s, "sample", i, f, sd))
-                specs.append(_with_seed(row.apply(base, s, f), sd))
-    return jobs, specs
+                jobs.append(Job(r, s, "sample", i, f, sd))
+    return jobs
+
+
+def job_spec(job: Job, base: Base, rows: tuple[Row, ...] = ROWS) -> RunSpec:
+    """The simulated run of one job of the plan."""
+    if job.row < 0:
+        return _with_seed(_spec(base, job.strategy), job.seed)
+    return _with_seed(rows[job.row].apply(base, job.strategy, job.factor), job.seed)
+
+
+def plan(samples: int, seed: int, strategies: tuple[str, ...], base: Base,
+         rows: tuple[Row, ...] = ROWS) -> tuple[list[Job], list[RunSpec]]:
+    """Every run of the study and its spec, in the order of :func:`plan_jobs`."""
+    jobs = plan_jobs(samples, seed, strategies, rows)
+    return jobs, [job_spec(j, base, rows) for j in jobs]
 
 
 def _e(res: SimResult) -> tuple[float, bool]:
