@@ -24,6 +24,7 @@ from .middleware import BodySizeLimitMiddleware
 from .routes import (
     audit,
     auth,
+    campaigns,
     devices,
     exports,
     health,
@@ -70,7 +71,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # the time that decides token expiry and login throttling (tests replace it)
     app.state.clock = utcnow
     errors.install(app)
-    for module in (health, auth, tokens, users, audit, profiles, devices, jobs, rigs, runs):
+    for module in (health, auth, tokens, users, audit, profiles, devices, jobs, rigs, runs,
+                   campaigns):
         app.include_router(module.router, prefix=API_PREFIX)
     app.include_router(run_data.router, prefix=API_PREFIX)
     app.include_router(exports.router, prefix=API_PREFIX)

@@ -78,14 +78,16 @@ def serve(
     from valverig.commands.accounts import create_first_admin
 
     create_first_admin(settings)
-    supervisor = None
+    supervisors = []
     if no_worker:
         log.info("--no-worker: no embedded worker is started")
     else:
         from valverig.worker.supervisor import WorkerSupervisor
 
-        # a child process, paced by VALVERIG_SIM_PACING (realtime: a person sees a real run)
-        supervisor = WorkerSupervisor.simulated("sim-1", settings.sim_pacing).start()
+        # child processes: the rig worker paced by VALVERIG_SIM_PACING (realtime: a person
+        # sees a real run), and one compute worker for campaigns
+        supervisors = [WorkerSupervisor.simulated("sim-1", settings.sim_pacing).start(),
+                       WorkerSupervisor.compute().start()]
     import uvicorn
 
     from valverig.api.app import create_app
@@ -97,8 +99,8 @@ def serve(
     try:
         uvicorn.run(api, host=host, port=port, log_level="info")
     finally:
-        if supervisor is not None:
-            supervisor.stop()
+        for sup in supervisors:
+            sup.stop()
         reaper.stop()
 
 

@@ -26,21 +26,31 @@ def worker_cmd(
         False),
     realtime: Annotated[bool, typer.Option("--realtime", help="paced by the wall clock")] = (
         False),
-    campaigns: Annotated[bool, typer.Option("--campaigns", help="a compute worker for "
-                                            "robustness campaigns (not available yet)")] = False,
+    campaigns: Annotated[bool, typer.Option("--campaigns", help="a compute worker, bound to "
+                                            "no rig, that takes only campaign chunks (on "
+                                            "VALVERIG_DASK_SCHEDULER if set)")] = False,
+    threads: Annotated[int | None, typer.Option(min=1, max=256, help="--campaigns without "
+                                                "Dask: chunks computed at once (default: one "
+                                                "per core)")] = None,
+    max_chunks: Annotated[int | None, typer.Option(min=1, help="--campaigns: exit after "
+                                                   "this many chunks")] = None,
     lease_s: Annotated[float, typer.Option(min=2.0, max=300.0, help="lease duration")] = 10.0,
     max_runs: Annotated[int | None, typer.Option(min=1, help="exit after this many runs")] = (
         None),
 ) -> None:
-    """One control worker bound to one rig (DESIGN.md sec. 3)."""
+    """One control worker bound to one rig, or (``--campaigns``) one compute worker
+    (DESIGN.md sec. 3)."""
     from ..config import Settings
     from ..worker.process import WorkerConfigError, WorkerOptions, run_worker
     from ..worker.store import RigBusyError, UnknownRigError
 
     if campaigns:
-        err_console.print("[bold red]error:[/] --campaigns: compute workers come with the "
-                          "campaigns feature; this version has none")
-        raise typer.Exit(2)
+        if rig is not None or simulated or interface or lockstep or realtime:
+            err_console.print("[bold red]error:[/] --campaigns is bound to no rig: it takes "
+                              "none of --rig, --simulated, --interface, --lockstep, --realtime")
+            raise typer.Exit(2)
+        _campaign_worker(lease_s=lease_s, threads=threads, max_chunks=max_chunks)
+        return
     if rig is None:
         err_console.print("[bold red]error:[/] --rig NAME is required")
         raise typer.Exit(2)
@@ -62,6 +72,24 @@ def worker_cmd(
     try:
         code = run_worker(opts)
     except (WorkerConfigError, RigBusyError, UnknownRigError) as err:
+        err_console.print(f"[bold red]error:[/] {err}")
+        raise typer.Exit(2) from None
+    raise typer.Exit(code)
+
+
+def _campaign_worker(*, lease_s: float, threads: int | None, max_chunks: int | None) -> None:
+    from ..config import Settings
+    from ..worker.campaigns import CampaignWorkerOptions, run_campaign_worker
+    from ..worker.process import WorkerConfigError
+
+    settings = Settings()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+    opts = CampaignWorkerOptions(database_url=settings.database_url,
+                                 dask_scheduler=settings.dask_scheduler, threads=threads,
+                                 lease_s=lease_s, max_chunks=max_chunks)
+    try:
+        code = run_campaign_worker(opts)
+    except (WorkerConfigError, OSError) as err:
         err_console.print(f"[bold red]error:[/] {err}")
         raise typer.Exit(2) from None
     raise typer.Exit(code)

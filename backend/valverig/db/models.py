@@ -48,6 +48,9 @@ RIG_STATUSES = ("offline", "idle", "running", "maintenance", "fault")
 STRATEGIES = ("pressure_limitation", "flow_control")
 ROLES = ("viewer", "technician", "admin")
 TOKEN_KINDS = ("api", "login")
+CAMPAIGN_STATUSES = ("queued", "running", "finished", "cancelled", "failed")
+CAMPAIGN_TERMINAL = ("finished", "cancelled", "failed")
+CHUNK_STATUSES = ("queued", "running", "done", "cancelled")
 
 
 def utcnow() -> datetime:
@@ -277,6 +280,77 @@ class RunArtifact(Base):
     # hex SHA-256 of data (since 0004), so a copy of a report can be verified
     sha256: Mapped[str | None] = mapped_column(String(64), nullable=True)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Campaign(Base):
+    """A robustness campaign (physics.md sec. 8.6): its definition (snapshot), status and
+    progress; the unit results live in its chunks, the summary is kept once it finished."""
+
+    __tablename__ = "campaigns"
+    __table_args__ = (
+        CheckConstraint(_in("status", CAMPAIGN_STATUSES), name="status"),
+        CheckConstraint("units_done >= 0 AND units_done <= total_units", name="units_done"),
+        Index("ix_campaigns_status_created_at", "status", "created_at"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))
+    description: Mapped[str] = mapped_column(Text, default="")
+    status: Mapped[str] = mapped_column(String(16), default="queued")
+    profile_id: Mapped[int | None] = mapped_column(
+        ForeignKey("profiles.id", ondelete="RESTRICT"), nullable=True, index=True)
+    builtin_profile: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    device_id: Mapped[int | None] = mapped_column(
+        ForeignKey("devices.id", ondelete="RESTRICT"), nullable=True, index=True)
+    job_id: Mapped[int | None] = mapped_column(
+        ForeignKey("jobs.id", ondelete="RESTRICT"), nullable=True, index=True)
+    strategies: Mapped[list[Any]] = mapped_column(JSON)
+    samples_per_row: Mapped[int] = mapped_column(Integer)
+    seed: Mapped[int] = mapped_column(Integer)
+    chunk_size: Mapped[int] = mapped_column(Integer)
+    total_units: Mapped[int] = mapped_column(Integer)
+    units_done: Mapped[int] = mapped_column(Integer, default=0)
+    cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False,
+                                                   server_default=false())
+    error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    created_by: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    software_version: Mapped[str] = mapped_column(String(64))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    started_at: Mapped[datetime | None] = mapped_column(nullable=True)
+    finished_at: Mapped[datetime | None] = mapped_column(nullable=True)
+    # physics.campaign.CampaignDefinition as JSON: what the campaign runs with, for good
+    definition: Mapped[dict[str, Any]] = deferred(mapped_column(JSON, nullable=False))
+    # the nominal run of each strategy, decimated (set by the worker of the first chunk)
+    nominal_traces: Mapped[dict[str, Any] | None] = deferred(mapped_column(JSON, nullable=True))
+    # physics.campaign.summarise of every unit, stored when the campaign finished
+    summary: Mapped[dict[str, Any] | None] = deferred(mapped_column(JSON, nullable=True))
+
+
+class CampaignChunk(Base):
+    """A contiguous range of a campaign's units, claimed by one compute worker under a lease
+    (database clock); ``results`` holds ``[index, e_rms_pct, e_max_pct, stable]`` per unit."""
+
+    __tablename__ = "campaign_chunks"
+    __table_args__ = (
+        UniqueConstraint("campaign_id", "seq"),
+        CheckConstraint(_in("status", CHUNK_STATUSES), name="status"),
+        CheckConstraint("stop_unit > start_unit", name="range"),
+        Index("ix_campaign_chunks_status_campaign_id_seq", "status", "campaign_id", "seq"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    campaign_id: Mapped[int] = mapped_column(ForeignKey("campaigns.id", ondelete="RESTRICT"))
+    seq: Mapped[int] = mapped_column(Integer)
+    start_unit: Mapped[int] = mapped_column(Integer)
+    stop_unit: Mapped[int] = mapped_column(Integer)
+    status: Mapped[str] = mapped_column(String(16), default="queued")
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    lease_owner: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    lease_expires_at: Mapped[datetime | None] = mapped_column(nullable=True)
+    done_by: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    wall_s: Mapped[float | None] = mapped_column(Float, nullable=True)
+    finished_at: Mapped[datetime | None] = mapped_column(nullable=True)
+    results: Mapped[list[Any] | None] = deferred(mapped_column(JSON, nullable=True))
 
 
 class User(Base):

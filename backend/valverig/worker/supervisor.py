@@ -1,5 +1,6 @@
-"""The embedded worker of ``valverig serve``: a child process (not a thread of the web
-server) driving the simulated rig ``sim-1``, restarted if it dies, stopped cleanly."""
+"""The embedded workers of ``valverig serve``: child processes (not threads of the web
+server), one driving the simulated rig ``sim-1`` and one compute worker for campaigns, each
+restarted if it dies, stopped cleanly."""
 
 from __future__ import annotations
 
@@ -26,6 +27,11 @@ class WorkerSupervisor:
     def simulated(cls, rig: str = "sim-1", pacing: str = "realtime") -> WorkerSupervisor:
         return cls([sys.executable, "-m", "valverig.cli", "worker", "--rig", rig,
                     "--simulated", f"--{pacing}"])
+
+    @classmethod
+    def compute(cls) -> WorkerSupervisor:
+        """The compute worker for robustness campaigns (VALVERIG_DASK_SCHEDULER applies)."""
+        return cls([sys.executable, "-m", "valverig.cli", "worker", "--campaigns"])
 
     def start(self) -> WorkerSupervisor:
         self._thread.start()

@@ -1,0 +1,271 @@
+"""Robustness campaigns, the service side: creating one (its definition snapshot and its
+chunks, in one transaction), the list, one campaign with its progress and results, cancel.
+
+The compute worker's side (claiming chunks under leases, storing their results) is
+:mod:`valverig.worker.campaign_store`. Results are assembled from the chunks that are done,
+so a running campaign shows its tables filling up; a finished one keeps its summary.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import datetime
+from typing import Any
+
+from pydantic import ValidationError
+from sqlalchemy import func, select, update
+from sqlalchemy.orm import Session, undefer
+
+from valverig.physics import campaign as pc
+from valverig.physics.errors import Issue, PhysicsError, ReachError, SequenceError
+from valverig.physics.parameters import ControllerSettings, PositionerParameters, RigParameters
+from valverig.physics.profiles import BUILTIN_SCALES, builtin_profile, check_reach, pressure_needs
+from valverig.version import SOFTWARE_VERSION
+
+from . import profiles as profiles_svc
+from . import rigs as rigs_svc
+from .common import issues_from_validation
+from .errors import ConflictError, InvalidError, NotFoundError
+from .models import CAMPAIGN_TERMINAL, Campaign, CampaignChunk, Device, Job, Profile, utcnow
+
+DEFAULT_CHUNK_SIZE = 8
+MAX_UNITS = 200_000
+
+
+@dataclass(frozen=True)
+class Progress:
+    units_done: int
+    units_total: int
+    fraction: float
+    elapsed_s: float | None
+    eta_s: float | None
+    chunks_done: int
+    chunks_total: int
+
+
+def _referenced(session: Session, model: type, key: int, field: str, kind: str) -> Any:
+    row = session.get(model, key)
+    if row is None:
+        raise InvalidError([Issue((field,), f"{kind} {key} does not exist")])
+    if getattr(row, "retired", False):
+        raise InvalidError([Issue((field,), f"{kind} {key} is retired")])
+    return row
+
+
+def resolve_rows(perturbations: list[str | pc.PerturbationRow] | None
+                 ) -> tuple[pc.PerturbationRow, ...]:
+    """The campaign's rows: default row keys and custom rows, keys unique."""
+    if perturbations is None:
+        return pc.DEFAULT_ROWS
+    if not perturbations:
+        raise InvalidError([Issue(("perturbations",), "at least one perturbation row is needed")])
+    by_key = {r.key: r for r in pc.DEFAULT_ROWS}
+    out: list[pc.PerturbationRow] = []
+    for i, p in enumerate(perturbations):
+        if isinstance(p, str):
+            if p not in by_key:
+                raise InvalidError([Issue(("perturbations", i), f"unknown default row {p!r}; "
+                                          "choose one of " + ", ".join(pc.DEFAULT_ROW_KEYS)
+                                          + ", or give a custom row")])
+            out.append(by_key[p])
+        else:
+            out.append(p)
+    seen: set[str] = set()
+    for i, r in enumerate(out):
+        if r.key in seen:
+            raise InvalidError([Issue(("perturbations", i, "key"),
+                                      f"row key {r.key!r} appears twice")])
+        seen.add(r.key)
+    return tuple(out)
+
+
+def create(session: Session, *, name: str, description: str = "", profile_id: int | None,
+           builtin: str | None, device_id: int | None, job_id: int | None,
+           strategies: list[str], perturbations: list[str | pc.PerturbationRow] | None,
+           samples_per_row: int, seed: int, sequence: list[dict[str, Any]] | None,
+           rig_name: str | None, rig_parameters: dict[str, Any] | None,
+           chunk_size: int | None, control_rate_hz: float,
+           created_by: str | None) -> Campaign:
+    """Validate and store a campaign and its chunks (status queued). InvalidError names the
+    field of anything wrong; nothing is stored then (the caller's transaction rolls back)."""
+    job = None
+    if job_id is not None:
+        job = _referenced(session, Job, job_id, "job_id", "job")
+        profile_id = job.profile_id if profile_id is None else profile_id
+        device_id = job.device_id if device_id is None else device_id
+        if sequence is None:
+            sequence = job.sequence
+    if profile_id is not None and builtin is not None:
+        raise InvalidError([Issue(("builtin_profile",), "give profile_id or builtin_profile, "
+                                  "not both")])
+    if profile_id is not None:
+        prow = _referenced(session, Profile, profile_id, "profile_id", "profile")
+        profile = profiles_svc.to_torque_profile(profiles_svc.get(session, prow.id))
+    else:
+        builtin = builtin or "paper-nominal"
+        if builtin not in BUILTIN_SCALES:
+            raise InvalidError([Issue(("builtin_profile",), f"unknown built-in profile "
+                                      f"{builtin!r}; choose one of " + ", ".join(BUILTIN_SCALES))])
+        profile = builtin_profile(builtin)
+    # the actuator: the device's simulation parameters, else the default actuator sized to
+    # the profile's torque class (s_M = max torque / 5000 N·m, sec. 8.6), as the CLI does
+    positioner = PositionerParameters().scaled(profile.max_torque_nm / 5000.0)
+    if device_id is not None:
+        dev = _referenced(session, Device, device_id, "device_id", "device")
+        if dev.simulation:
+            try:
+                positioner = PositionerParameters(**dev.simulation)
+            except (ValidationError, TypeError) as err:
+                raise InvalidError([Issue(("device_id",), f"device {device_id}: its simulation "
+                                          f"parameters are not usable: {err}")]) from err
+    rig = RigParameters()
+    if rig_name is not None:
+        names = rigs_svc.names(session)
+        if rig_name not in names:
+            raise InvalidError([Issue(("rig",), f"unknown rig {rig_name!r}; choose one of "
+                                      + (", ".join(names) or "(none registered)"))])
+        rig = rigs_svc.parameters_of(rigs_svc.get_by_name(session, rig_name))
+    if rig_parameters:
+        try:
+            rig = RigParameters(**{**rig.model_dump(), **rig_parameters})
+        except ValidationError as err:
+            raise InvalidError(issues_from_validation(err, "rig_parameters")) from err
+        except TypeError as err:
+            raise InvalidError([Issue(("rig_parameters",), str(err))]) from err
+    try:
+        check_reach(profile, rig)
+    except ReachError as err:
+        worst = max(pressure_needs(profile, rig), key=lambda n: n.pressure_bar)
+        raise InvalidError(
+            [Issue(("rig_parameters", "pressure_limit_bar"),
+                   f"the rig cannot reach the profile: it needs {worst.pressure_bar:.1f} bar, "
+                   f"the limit is {rig.pressure_limit_bar:g} bar ({i.reason})")
+             for i in err.issues], type="rig_cannot_reach") from err
+    try:
+        seq = pc.normalise_sequence(sequence or [{"type": "stroke"}])
+        from valverig.physics.sequence import expand, parse_sequence
+
+        expand(parse_sequence(seq), profile.run_deg)
+    except SequenceError as err:
+        raise InvalidError([Issue(("sequence", *i.loc), i.reason) for i in err.issues]) from err
+    rows = resolve_rows(perturbations)
+    try:
+        definition = pc.CampaignDefinition(
+            profile=profile.to_dict(), rig=rig, positioner=positioner,
+            controller=ControllerSettings(rate_hz=control_rate_hz), sequence=seq,
+            strategies=tuple(strategies), rows=rows, samples_per_row=samples_per_row, seed=seed)
+        total = definition.total_units
+    except ValidationError as err:
+        raise InvalidError(issues_from_validation(err)) from err
+    except (PhysicsError, ValueError) as err:
+        raise InvalidError([Issue(("perturbations",), str(err))]) from err
+    if total > MAX_UNITS:
+        raise InvalidError([Issue(("samples_per_row",), f"the campaign would simulate {total} "
+                                  f"runs; at most {MAX_UNITS} are accepted")])
+    size = chunk_size or DEFAULT_CHUNK_SIZE
+    now = utcnow()
+    row = Campaign(
+        name=name, description=description, status="queued", profile_id=profile_id,
+        builtin_profile=None if profile_id is not None else builtin, device_id=device_id,
+        job_id=job.id if job is not None else None, strategies=list(strategies),
+        samples_per_row=samples_per_row, seed=seed, chunk_size=size, total_units=total,
+        units_done=0, created_by=created_by, software_version=SOFTWARE_VERSION,
+        created_at=now, definition=definition.model_dump(mode="json"))
+    session.add(row)
+    session.flush()
+    session.add_all([CampaignChunk(campaign_id=row.id, seq=c.index, start_unit=c.start,
+                                   stop_unit=c.stop, status="queued", attempts=0)
+                     for c in pc.chunk_plan(total, size)])
+    session.flush()
+    return row
+
+
+def get(session: Session, campaign_id: int, *, full: bool = False) -> Campaign:
+    stmt = select(Campaign).where(Campaign.id == campaign_id)
+    if full:
+        stmt = stmt.options(undefer(Campaign.definition), undefer(Campaign.nominal_traces),
+                            undefer(Campaign.summary))
+    row = session.scalar(stmt)
+    if row is None:
+        raise NotFoundError([Issue(("campaign_id",), f"campaign {campaign_id} does not exist")],
+                            where="path")
+    return row
+
+
+def list_(session: Session, *, status: str | None = None, limit: int = 50, offset: int = 0
+          ) -> tuple[list[Campaign], int]:
+    q = select(Campaign)
+    c = select(func.count()).select_from(Campaign)
+    if status is not None:
+        q = q.where(Campaign.status == status)
+        c = c.where(Campaign.status == status)
+    rows = list(session.scalars(q.order_by(Campaign.id.desc()).limit(limit).offset(offset)))
+    return rows, int(session.scalar(c) or 0)
+
+
+def cancel(session: Session, campaign_id: int) -> Campaign:
+    """Cancel a queued or running campaign: its chunks not done yet are cancelled (a worker
+    computing one sees it at its next lease renewal and drops it). 409 once it ended."""
+    row = get(session, campaign_id)
+    if row.status in CAMPAIGN_TERMINAL:
+        raise ConflictError([Issue(("campaign_id",), f"campaign {campaign_id} is already "
+                                   f"{row.status}")], where="path", type="campaign_ended")
+    now = utcnow()
+    session.execute(update(Campaign).where(Campaign.id == campaign_id,
+                                           Campaign.status.in_(("queued", "running")))
+                    .values(status="cancelled", cancel_requested=True, finished_at=now))
+    session.execute(update(CampaignChunk)
+                    .where(CampaignChunk.campaign_id == campaign_id,
+                           CampaignChunk.status.in_(("queued", "running")))
+                    .values(status="cancelled", lease_owner=None, lease_expires_at=None))
+    session.flush()
+    session.refresh(row)
+    return row
+
+
+def unit_results(session: Session, campaign_id: int) -> dict[int, list[Any]]:
+    """Every unit result stored so far, by unit index."""
+    out: dict[int, list[Any]] = {}
+    for res in session.scalars(select(CampaignChunk.results)
+                               .where(CampaignChunk.campaign_id == campaign_id,
+                                      CampaignChunk.status == "done")):
+        for r in res or []:
+            out[int(r[0])] = r
+    return out
+
+
+def results(session: Session, row: Campaign) -> dict[str, Any]:
+    """The campaign's tables: the stored summary once finished, else from the chunks done."""
+    if row.summary is not None:
+        return row.summary
+    definition = pc.CampaignDefinition.model_validate(row.definition)
+    return pc.summarise(definition, unit_results(session, row.id))
+
+
+def progress(session: Session, row: Campaign, *, now: datetime | None = None) -> Progress:
+    counts = dict(session.execute(
+        select(CampaignChunk.status, func.count()).where(CampaignChunk.campaign_id == row.id)
+        .group_by(CampaignChunk.status)).all())
+    total_chunks = sum(counts.values())
+    elapsed = None
+    eta = None
+    if row.started_at is not None:
+        end = row.finished_at or now or utcnow()
+        elapsed = max((end - row.started_at).total_seconds(), 0.0)
+        if row.status == "running" and row.units_done > 0:
+            eta = elapsed * (row.total_units - row.units_done) / row.units_done
+        elif row.status == "finished":
+            eta = 0.0
+    return Progress(row.units_done, row.total_units,
+                    row.units_done / row.total_units if row.total_units else 1.0,
+                    elapsed, eta, int(counts.get("done", 0)), total_chunks)
+
+
+def row_state(session: Session, campaign_id: int) -> dict[str, Any]:
+    """Status and progress as one JSON object (the SSE ``progress`` event)."""
+    row = get(session, campaign_id)
+    p = progress(session, row)
+    return {"campaign_id": row.id, "status": row.status, "units_done": p.units_done,
+            "units_total": p.units_total, "fraction": p.fraction, "elapsed_s": p.elapsed_s,
+            "eta_s": p.eta_s, "chunks_done": p.chunks_done, "chunks_total": p.chunks_total,
+            "error": row.error}
