@@ -12,9 +12,10 @@ import { profilesPage, profilePage } from "./pages/profiles.js";
 import { profileFormPage, profileImportPage } from "./pages/profile_form.js";
 import { devicesPage, deviceFormPage } from "./pages/devices.js";
 import { jobsPage, jobPage, jobFormPage } from "./pages/jobs.js";
+import { campaignsPage, campaignPage } from "./pages/campaigns.js";
 
 const NAV = [["/", "rigs", "Rigs & live"], ["/archive", "archive", "Archive"], ["/overview", "overview", "Overview"],
-  ["/profiles", "profiles", "Profiles"], ["/devices", "devices", "Devices"], ["/jobs", "jobs", "Jobs"]];
+  ["/profiles", "profiles", "Profiles"], ["/devices", "devices", "Devices"], ["/jobs", "jobs", "Jobs"], ["/campaigns", "campaigns", "Campaigns"]];
 
 function requireSignIn(page) {
   return async (ctx) => {
@@ -76,5 +77,7 @@ route(/^\/jobs$/, requireSignIn(jobsPage), { section: "jobs" });
 route(/^\/jobs\/new$/, requireSignIn(jobFormPage), { section: "jobs" });
 route(/^\/jobs\/(\d+)$/, requireSignIn(jobPage), { section: "jobs" });
 route(/^\/jobs\/(\d+)\/edit$/, requireSignIn(jobFormPage), { section: "jobs" });
+route(/^\/campaigns$/, requireSignIn(campaignsPage), { section: "campaigns" });
+route(/^\/campaigns\/(\d+)$/, requireSignIn(campaignPage), { section: "campaigns" });
 
 loadUser().then(render);

@@ -28,9 +28,10 @@ export async function jobPage(ctx) {
   if (!ctx.alive()) return;
   const rigSel = select("rig", rigs.map((r) => [r.name, `${r.name} (${r.status})`]), rigs.find((r) => r.status === "idle")?.name, { id: "run-rig" });
   const start = h("button", { id: "start-run", onclick: startRun }, "Start run");
+  const robust = h("button", { class: "secondary", id: "check-robustness", onclick: checkRobustness, title: "a robustness campaign (Tables IV and V) for this job's profile and device" }, "Check robustness first");
   ctx.main.append(h("h1", {}, `Job: ${job.name}`), h("p", {}, job.description),
     can("technician") ? h("div", { class: "card actions", id: "start-card" }, h("label", { for: "run-rig" }, "Rig"), rigSel, start,
-      h("a", { class: "button secondary", href: `/jobs/${job.id}/edit`, id: "edit-job" }, "Edit"),
+      robust, h("a", { class: "button secondary", href: `/jobs/${job.id}/edit`, id: "edit-job" }, "Edit"),
       h("button", { class: "secondary", onclick: retire }, job.retired ? "Restore" : "Retire")) : null,
     h("div", { class: "card" }, dl([
       ["profile", profile ? h("a", { href: `/profiles/${profile.id}` }, `${profile.name} v${profile.version}`) : String(job.profile_id)],
@@ -48,6 +49,13 @@ export async function jobPage(ctx) {
       const run = await api(`/jobs/${job.id}/runs`, { method: "POST", body: { rig: rigSel.value } });
       navigate(`/runs/${run.id}`);
     } catch (err) { banner(err.message); start.disabled = false; }
+  }
+  async function checkRobustness() {
+    robust.disabled = true;
+    try {
+      const c = await api("/campaigns", { method: "POST", body: { job_id: job.id, name: `robustness of job ${job.name}` } });
+      navigate(`/campaigns/${c.id}`);
+    } catch (err) { banner(err.message); robust.disabled = false; }
   }
   async function retire() {
     try { await api(`/jobs/${job.id}/retire`, { method: "POST", body: { retired: !job.retired } }); navigate(location.pathname, { replace: true }); } catch (err) { banner(err.message); }
