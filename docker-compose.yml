@@ -103,14 +103,13 @@ services:
         condition: service_healthy
     restart: unless-stopped
 
-  # The compute worker for robustness campaigns. Campaigns are not implemented in this
-  # version: `valverig worker --campaigns` exits at once with a clear error (exit code 2).
-  # It is declared so the deployment has its final shape; it sits in the `campaigns` profile
-  # (`docker compose --profile campaigns up`) until the feature exists.
+  # The compute worker for robustness campaigns: bound to no rig, it claims campaign chunks
+  # from the database under leases (scale it: `docker compose up --scale worker-campaigns=3`).
+  # With VALVERIG_DASK_SCHEDULER=tcp://host:8786 it submits the chunks to that Dask cluster
+  # instead of computing them itself.
   worker-campaigns:
     <<: *valverig
     command: ["worker", "--campaigns"]
-    profiles: ["campaigns"]
     environment:
       <<: *valverig-env
       VALVERIG_DASK_SCHEDULER: ${VALVERIG_DASK_SCHEDULER:-}
@@ -119,7 +118,7 @@ services:
         condition: service_completed_successfully
       service:
         condition: service_healthy
-    restart: "no"
+    restart: unless-stopped
 
 volumes:
   pgdata:

@@ -1,5 +1,6 @@
-"""`valverig serve`: migrates, seeds, serves, and supervises an embedded worker child process
-for sim-1 (restarted when it dies, stopped with the service)."""
+"""`valverig serve`: migrates, seeds, serves, and supervises two embedded worker child
+processes, the rig worker for sim-1 and one compute worker for campaigns (each restarted when
+it dies, both stopped with the service)."""
 
 from __future__ import annotations
 
@@ -23,6 +24,19 @@ def _free_port() -> int:
 def _children(pid: int) -> list[int]:
     out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True)
     return [int(x) for x in out.stdout.split()]
+
+
+def _cmdline(pid: int) -> list[str]:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().decode().split("\0")
+    except OSError:
+        return []
+
+
+def _kind(pid: int) -> str:
+    cmd = _cmdline(pid)
+    return "rig" if "--rig" in cmd else "campaigns" if "--campaigns" in cmd else "?"
 
 
 def _wait(pred, timeout: float, what: str):
@@ -84,12 +98,25 @@ def test_serve_runs_the_demo_job_on_its_embedded_worker_and_restarts_it(served):
     run = _run_to_end(c)
     assert run["status"] == "finished", run.get("abort_reason")
     assert run["verdict"] == "pass"
-    (child,) = _wait(lambda: _children(proc.pid), 30, "the embedded worker")
-    os.kill(child, signal.SIGKILL)  # the worker dies ...
-    new = _wait(lambda: [p for p in _children(proc.pid) if p != child], 30, "a restart")
+    kids = _wait(lambda: (k if len(k := _children(proc.pid)) == 2 else None), 30,
+                 "the embedded workers")
+    assert sorted(_kind(k) for k in kids) == ["campaigns", "rig"]
+    (child,) = [k for k in kids if _kind(k) == "rig"]
+    os.kill(child, signal.SIGKILL)  # the rig worker dies ...
+    new = _wait(lambda: [p for p in _children(proc.pid) if p != child and _kind(p) == "rig"],
+                30, "a restart")
     assert new  # ... and is started again
     run = _run_to_end(c)
     assert run["status"] == "finished", run.get("abort_reason")
+    # the compute worker runs a campaign
+    r = c.post("/campaigns", json={"strategies": ["pressure_limitation"],
+                                   "perturbations": ["V-valve-bandwidth"], "samples_per_row": 1,
+                                   "sequence": [{"type": "ramp", "target_deg": 10.0}]})
+    assert r.status_code == 201, r.text
+    camp = _wait(lambda: (g if (g := c.get(f"/campaigns/{r.json()['id']}").json())["status"]
+                          not in ("queued", "running") else None), 120, "the campaign")
+    assert camp["status"] == "finished"
+    new = _children(proc.pid)
     proc.send_signal(signal.SIGINT)
     proc.wait(timeout=30)
     assert _children(proc.pid) == []

@@ -96,6 +96,10 @@ def test_the_commands_are_the_lab_roles(compose):
         cmd = command_of(services[f"worker-{rig}"])
         assert cmd == ["worker", "--rig", rig, "--simulated", "--realtime"]
     assert command_of(services["worker-campaigns"]) == ["worker", "--campaigns"]
+    # a normal service now (no compose profile), restarted like the rig workers
+    assert "profiles" not in services["worker-campaigns"]
+    assert services["worker-campaigns"]["restart"] == "unless-stopped"
+    assert "VALVERIG_DASK_SCHEDULER" in env_of(services["worker-campaigns"])
 
 
 @pytest.mark.parametrize("name", VALVERIG_SERVICES)

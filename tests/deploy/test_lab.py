@@ -136,6 +136,8 @@ def test_the_compose_lab_runs_natively_a_job_on_each_rig(lab):
     warm_up()
     for rig in ("sim-1", "sim-2"):
         lab.start(f"worker-{rig}", _lockstep(command_of(services[f"worker-{rig}"])))
+    # the compute worker, exactly as the compose file runs it (local executor: no scheduler)
+    lab.start("worker-campaigns", command_of(services["worker-campaigns"]))
 
     runs = {}
     for rig in ("sim-1", "sim-2"):
@@ -163,6 +165,20 @@ def test_the_compose_lab_runs_natively_a_job_on_each_rig(lab):
         assert trace["samples"] > 10_000
         blf = c.get(f"/runs/{run['id']}/can.blf")
         assert blf.status_code == 200 and len(blf.content) > 10_000
+    # a small campaign on the compute worker (short sequence, few samples)
+    r = c.post("/campaigns", json={"strategies": ["pressure_limitation"],
+                                   "perturbations": ["V-valve-bandwidth"], "samples_per_row": 2,
+                                   "sequence": [{"type": "ramp", "target_deg": 10.0}]})
+    assert r.status_code == 201, r.text
+    cid = r.json()["id"]
+
+    def campaign_done() -> dict | None:
+        got = c.get(f"/campaigns/{cid}").json()
+        return got if got["status"] not in ("queued", "running") else None
+
+    camp = _wait(campaign_done, 120, "the campaign")
+    assert camp["status"] == "finished", lab.log("worker-campaigns")
+    assert camp["progress"]["units_done"] == camp["progress"]["units_total"] == 3 + 6 + 2
     rigs = {r["name"]: r for r in c.get("/rigs").json()["items"]}
     assert {"sim-1", "sim-2"} <= set(rigs)
     assert all(rigs[n]["status"] == "idle" for n in ("sim-1", "sim-2")), rigs
