@@ -11,8 +11,8 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).parent
-SCRIPTS = ["bench_simulation.py", "bench_robustness.py", "validation.py", "bench_api.py",
-           "bench_worker.py", "load.py", "bench_frontend.py"]
+SCRIPTS = ["bench_simulation.py", "bench_robustness.py", "bench_campaigns.py", "validation.py",
+           "bench_api.py", "bench_worker.py", "load.py", "bench_frontend.py"]
 
 
 def _api_rows(data: dict) -> list[dict]:
