@@ -197,3 +197,18 @@ def test_results_of_a_chunk_whose_lease_was_taken_over_are_refused(db):
     assert b.complete(cb, fake, wall_s=0.1) is False  # never twice
     with db.sessionmaker() as s:
         assert s.get(Campaign, cid).units_done == ca.stop - ca.start
+
+
+def test_campaign_worker_cli_refuses_rig_options_and_an_unmigrated_database(tmp_path):
+    from typer.testing import CliRunner
+
+    from valverig.cli import app
+
+    runner = CliRunner()
+    r = runner.invoke(app, ["worker", "--campaigns", "--rig", "sim-1"])
+    assert r.exit_code == 2
+    assert "bound to no rig" in " ".join(r.output.split())
+    env = {"VALVERIG_DATABASE_URL": f"sqlite:///{tmp_path / 'empty.db'}"}
+    r = runner.invoke(app, ["worker", "--campaigns"], env=env)
+    assert r.exit_code == 2
+    assert "valverig db upgrade" in " ".join(r.output.split())

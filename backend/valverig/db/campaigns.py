@@ -79,6 +79,26 @@ def resolve_rows(perturbations: list[str | pc.PerturbationRow] | None
     return tuple(out)
 
 
+def _check_rows_runnable(definition: pc.CampaignDefinition) -> None:
+    """Every row's extremes and both ends of its distribution give a run the model accepts
+    (parameters in range, a reachable profile), so a campaign never fails on its own input
+    half-way through."""
+    from valverig.physics.simulate import prepare
+
+    base = definition.base
+    for i, (row, srow) in enumerate(zip(definition.rows, definition.study_rows, strict=True)):
+        for s in definition.strategies:
+            for f in (*row.extremes, row.low, row.high):
+                try:
+                    prepare(srow.apply(base, s, f))
+                except (ValidationError, PhysicsError, ValueError, ZeroDivisionError,
+                        OverflowError) as err:
+                    reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+                    raise InvalidError([Issue(("perturbations", i), (
+                        f"row {row.key!r}: factor {f} gives a run the model refuses "
+                        f"({s}): {reason}"))]) from err
+
+
 def create(session: Session, *, name: str, description: str = "", profile_id: int | None,
            builtin: str | None, device_id: int | None, job_id: int | None,
            strategies: list[str], perturbations: list[str | pc.PerturbationRow] | None,
@@ -159,6 +179,7 @@ def create(session: Session, *, name: str, description: str = "", profile_id: in
         raise InvalidError(issues_from_validation(err)) from err
     except (PhysicsError, ValueError) as err:
         raise InvalidError([Issue(("perturbations",), str(err))]) from err
+    _check_rows_runnable(definition)
     if total > MAX_UNITS:
         raise InvalidError([Issue(("samples_per_row",), f"the campaign would simulate {total} "
                                   f"runs; at most {MAX_UNITS} are accepted")])
