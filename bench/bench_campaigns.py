@@ -86,10 +86,11 @@ def bench_service(samples: int, tmp: Path) -> list[dict]:
         assert r.status_code == 201, r.text
         cid = r.json()["id"]
         runs = r.json()["progress"]["units_total"]
-        done = _wait(lambda: (g if (g := c.get(f"/campaigns/{cid}").json())["status"]
-                              not in ("queued", "running") else None), 3600, "the campaign",
-                     every=0.2)
+        # poll the list (status and progress, no results) as a dashboard would
+        _wait(lambda: c.get("/campaigns").json()["items"][0]["status"] not in
+              ("queued", "running"), 3600, "the campaign", every=0.5)
         t_service = time.perf_counter() - t0
+        done = c.get(f"/campaigns/{cid}").json()
         assert done["status"] == "finished", done.get("error")
     finally:
         for p in (worker, serve):

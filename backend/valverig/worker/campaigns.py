@@ -82,6 +82,9 @@ class CampaignWorker:
         self.executor = executor or make_executor(opts.dask_scheduler, threads=opts.threads)
         self.inflight: dict[int, _InFlight] = {}
         self._lock = threading.Lock()
+        # set when a chunk's future ends (or on stop): the loop stores it and claims the next
+        # at once instead of at its next poll
+        self._wake = threading.Event()
         self.chunks_done = 0
         self.claimed = 0
 
@@ -111,6 +114,9 @@ class CampaignWorker:
     def _submit(self, c: ClaimedChunk) -> None:
         fut = self.executor.submit(run_chunk, c.definition, c.start, c.stop)
         tr = self.executor.submit(traces_for_plot, c.definition) if c.needs_traces else None
+        for f in (fut, tr):
+            if f is not None:
+                f.add_done_callback(lambda _f: self._wake.set())
         with self._lock:
             self.inflight[c.chunk_id] = _InFlight(c, fut, time.perf_counter(), tr)
         log.info("campaign %s chunk %s (units %s-%s, attempt %s) on %s", c.campaign_id, c.seq,
@@ -169,7 +175,8 @@ class CampaignWorker:
                     log.warning("database unavailable (%s)", str(err).splitlines()[0])
                     self.stop.wait(1.0)
                     continue
-                self.stop.wait(self.opts.poll_s)
+                self._wake.wait(self.opts.poll_s)
+                self._wake.clear()
         finally:
             self.stop.set()
             bg.join(timeout=2.0)
@@ -195,6 +202,7 @@ def run_campaign_worker(opts: CampaignWorkerOptions) -> int:
 
     def _stop(_sig, _frm) -> None:
         w.stop.set()
+        w._wake.set()
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)

@@ -28,9 +28,13 @@ class ChunkFuture(Protocol):
     def done(self) -> bool: ...
     def result(self, timeout: float | None = None) -> Any: ...
     def cancel(self) -> bool: ...
+    def add_done_callback(self, fn: Callable[[Any], None]) -> None: ...
 
 
 class ChunkExecutor(Protocol):
+    """``capacity()``: how many chunks to keep in flight (its threads plus one waiting, so
+    a thread that finishes a chunk starts the next at once)."""
+
     name: str
 
     def capacity(self) -> int: ...
@@ -66,7 +70,7 @@ class LocalExecutor:
                 fut.set_exception(err)
 
     def capacity(self) -> int:
-        return self.threads
+        return self.threads + 1
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Future[Any]:
         fut: Future[Any] = Future()
@@ -97,7 +101,7 @@ class DaskExecutor:
         except Exception as err:  # the scheduler is unreachable: wait and retry
             log.warning("dask scheduler %s: %s", self.address, err)
             return 0
-        return int(n)
+        return int(n) + 1 if n else 0
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> ChunkFuture:
         # pure=False: a chunk redone after a lost worker is computed again, not fetched
