@@ -212,3 +212,22 @@ def test_campaign_worker_cli_refuses_rig_options_and_an_unmigrated_database(tmp_
     r = runner.invoke(app, ["worker", "--campaigns"], env=env)
     assert r.exit_code == 2
     assert "valverig db upgrade" in " ".join(r.output.split())
+
+
+def test_a_chunk_that_fails_in_the_model_fails_the_campaign(db, monkeypatch):
+    from valverig.worker import campaigns as wc
+
+    def broken(definition, start, stop):
+        raise FloatingPointError(f"diverged in units {start}-{stop - 1}")
+
+    monkeypatch.setattr(wc, "run_chunk", broken)
+    cid = _create(db)
+    run_workers(db.url, n=1)
+    with db.sessionmaker() as s:
+        row = s.get(Campaign, cid)
+        assert row.status == "failed" and row.finished_at is not None
+        assert "FloatingPointError: diverged in units" in row.error
+        assert row.units_done == 0
+        statuses = set(s.scalars(select(CampaignChunk.status)
+                                 .where(CampaignChunk.campaign_id == cid)))
+    assert statuses == {"cancelled"}
