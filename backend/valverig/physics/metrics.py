@@ -47,7 +47,7 @@ def metrics_from_arrays(mt: np.ndarray, strokes: np.ndarray, seq: ExpandedSequen
     e_rms = math.sqrt(mt[MT_SUM_E2] / n)
     e_max = mt[MT_EMAX]
     stable = bool(mt[MT_STABLE] > 0.5) and e_max < 1.0 and math.isfinite(e_rms)
-    ramps = np.flatnonzero(seq.kind == RAMP)
+    ramps = np.flatnonzero((seq.kind == RAMP) & (seq.t1_s > seq.t0_s))  # steps are no strokes
     stroke_list: list[float | None] = [
         None if not np.isfinite(strokes[i]) else float(strokes[i]) for i in ramps
     ]

@@ -115,7 +115,13 @@ class PositionerParameters(_Params):
     valve_time_constant_s: float = Field(0.020, gt=0.0, le=2.0)
     kp_per_rad: float = Field(20.0, ge=0.0, le=1e4)
     ki_per_rad_s: float = Field(10.0, ge=0.0, le=1e4)
-    dead_band_pct: float = Field(0.0, ge=0.0, le=10.0, description="positioner dead band, % span")
+    dead_band_pct: float = Field(
+        0.0, ge=0.0, le=10.0,
+        description="positioner dead band, % of span: the total width (ISA-75.25.01) of the "
+                    "error band, ±dead_band_pct/2, in which the PI sees no error")
+    setpoint_lag_s: float = Field(
+        0.0, ge=0.0, le=60.0,
+        description="time constant of the positioner's first-order setpoint filter (0: none)")
     rate_hz: float = Field(1000.0, ge=100.0, le=10000.0)
     shaft_inertia_kg_m2: float = Field(0.60, gt=0.0, description="J_p0")
     piston_mass_kg: float = Field(35.0, gt=0.0)

@@ -52,6 +52,8 @@ from .state import (
     D_PCAP,
     D_POS_CNT,
     D_POS_I,
+    D_POS_REF,
+    D_POS_REFINIT,
     D_POS_U,
     D_PREVW_P,
     D_PREVW_R,
@@ -396,7 +398,16 @@ def plant_advance(x, d, p, u, n_steps, scratch) -> None:
         # discrete logic, frozen within the RK stages
         if int(d[D_POS_CNT]) % pos_every == 0:
             th = x[X_ALPHA] if rigid_c else x[X_TH]
-            ucmd, integ = pi_step(u[U_THREF] - th, d[D_POS_I], p.Kp_pos, p.Ki_pos,
+            # first-order setpoint filter of the positioner (exact discretisation)
+            if d[D_POS_REFINIT] < 0.5:
+                d[D_POS_REF] = u[U_THREF]
+                d[D_POS_REFINIT] = 1.0
+            elif p.T_pos_ref > 0.0:
+                d[D_POS_REF] += (u[U_THREF] - d[D_POS_REF]) * (
+                    1.0 - math.exp(-pos_every * h / p.T_pos_ref))
+            else:
+                d[D_POS_REF] = u[U_THREF]
+            ucmd, integ = pi_step(d[D_POS_REF] - th, d[D_POS_I], p.Kp_pos, p.Ki_pos,
                                   pos_every * h, p.db_pos)
             d[D_POS_U] = ucmd
             d[D_POS_I] = integ

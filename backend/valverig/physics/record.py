@@ -35,7 +35,7 @@ FIELDS = (
     "noise", "enc_q",
     # positioner under test
     "a_y", "A_pn", "V_dpn", "n_pn", "T0", "p_sup_abs", "F_s0", "k_s", "C_max", "b_crit", "T_v",
-    "Kp_pos", "Ki_pos", "db_pos", "pos_every", "J_p0", "m_pn", "k_c", "c_c", "mu_s_y",
+    "Kp_pos", "Ki_pos", "db_pos", "T_pos_ref", "pos_every", "J_p0", "m_pn", "k_c", "c_c", "mu_s_y",
     "mu_k_y", "r_j_y", "r_roll", "sealpn_k", "sealpn_s", "th_lo", "th_hi", "k_stop", "c_stop",
     # controllers
     "h", "n_sub", "Tc", "wc_A", "revA_delay", "revA_ramp", "dp_min_A", "w_B", "kp_max_B",
@@ -165,7 +165,8 @@ def build_record(
     r["C_max"], r["b_crit"] = pp.valve_conductance_m3_s_pa, pp.critical_pressure_ratio
     r["T_v"] = pp.valve_time_constant_s
     r["Kp_pos"], r["Ki_pos"] = pp.kp_per_rad, pp.ki_per_rad_s
-    r["db_pos"] = pp.dead_band_pct / 100.0 * run
+    r["db_pos"] = 0.5 * pp.dead_band_pct / 100.0 * run  # half of the total band
+    r["T_pos_ref"] = pp.setpoint_lag_s
     r["J_p0"], r["m_pn"] = pp.shaft_inertia_kg_m2, pp.piston_mass_kg
     r["k_c"] = pp.coupling_stiffness_nm_rad or 0.0
     r["c_c"] = pp.coupling_damping_nm_s_rad

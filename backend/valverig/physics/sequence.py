@@ -9,6 +9,21 @@ First version of the vocabulary (field names are stored in jobs for good):
 - ``cycles {count, dwell_s, steps?}``: repeat ``steps`` (default: one stroke); from the second
   repetition on, the closed-end hold is ``dwell_s`` (>= 1.5 s: the reversal takes 1.09 s).
 
+Test types of the valve standards (issue 7), each expanding into the primitives above:
+
+- ``step {target_deg, settle_s}``: the setpoint jumps to ``target_deg`` (a ramp of zero
+  duration), then holds for ``settle_s`` (ISA-75.25.01 step response);
+- ``step_series {positions_deg, step_sizes_pct, directions, settle_s, approach_speed_deg_s}``:
+  at each position (approached at ``approach_speed_deg_s``, then settled), for each step size
+  (% of span) and each direction: a step away from the position (``up``: opening, ``down``:
+  closing) and the step back, each followed by ``settle_s``;
+- ``ramp_loop {from_deg, to_deg, speed_deg_s, hold_s}``: approach ``from_deg`` at the
+  nominal speed, hold, ramp slowly to ``to_deg``, hold, ramp back, hold (dead band and
+  hysteresis, dynamic error band).
+
+Every segment carries a ``role`` (plain, step, loop leg) so the trace metrics
+(:mod:`valverig.physics.trace_metrics`) know what each part of the run was for.
+
 The simulator and the control worker execute the same :class:`ExpandedSequence`, which starts
 from the shared initial state (valve closed, sec. 8.6), so its duration is known beforehand.
 """
@@ -20,7 +35,15 @@ from dataclasses import dataclass
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    TypeAdapter,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from .errors import Issue, SequenceError
 
@@ -31,6 +54,8 @@ MAX_DURATION_S = 7 * 24 * 3600.0
 MAX_SEGMENTS = 200_000
 
 HOLD, RAMP = 0, 1
+ROLE_PLAIN, ROLE_STEP, ROLE_LOOP = 0, 1, 2
+DEFAULT_SETTLE_S = 5.0
 
 
 class _Step(BaseModel):
@@ -67,7 +92,77 @@ class Cycles(_Step):
     steps: list[Step] = Field(default_factory=lambda: [Stroke()], min_length=1, max_length=1000)
 
 
-Step = Annotated[Hold | Ramp | Stroke | Cycles, Field(discriminator="type")]
+class StepChange(_Step):
+    """``step``: an instantaneous setpoint change, then a settling hold (ISA-75.25.01)."""
+
+    type: Literal["step"] = "step"
+    target_deg: float = Field(ge=0.0, le=100.0, description="opening angle to step to")
+    settle_s: float = Field(DEFAULT_SETTLE_S, ge=0.5, le=3600.0,
+                            description="measured hold after the step")
+    reversal_s: float = Field(
+        3.0, ge=0.0, le=3600.0,
+        description="hold after settle_s in which the rig may reverse its torque (0: none; "
+                    "then a following reversal happens during settle_s)")
+
+
+class StepSeries(_Step):
+    """``step_series``: steps of several sizes, up and down, at several positions."""
+
+    type: Literal["step_series"] = "step_series"
+    positions_deg: list[float] = Field(
+        default_factory=lambda: [22.5, 45.0, 67.5], min_length=1, max_length=20,
+        description="opening angles the steps start from (default 25, 50, 75 % of a 90-deg run)")
+    step_sizes_pct: list[float] = Field(
+        default_factory=lambda: [0.5, 1.0, 2.0, 5.0, 10.0], min_length=1, max_length=20,
+        description="step sizes in % of the profile's span")
+    directions: list[Literal["up", "down"]] = Field(
+        default_factory=lambda: ["up", "down"], min_length=1, max_length=2,
+        description="up: a step towards open and back; down: towards closed and back")
+    settle_s: float = Field(DEFAULT_SETTLE_S, ge=0.5, le=3600.0,
+                            description="measured hold after each step")
+    approach_speed_deg_s: float = Field(NOMINAL_SPEED_DEG_S, gt=0.0, le=MAX_SPEED_DEG_S,
+                                        description="speed of the move to each position")
+    reversal_s: float = Field(
+        3.0, ge=MIN_DWELL_S, le=3600.0,
+        description="hold after each settling hold in which the rig reverses its torque for "
+                    "the next step (not measured)")
+
+    @field_validator("positions_deg")
+    @classmethod
+    def _positions(cls, v: list[float]) -> list[float]:
+        for x in v:
+            if not (math.isfinite(x) and 0.0 <= x <= 100.0):
+                raise ValueError(f"position {x:g} deg is outside 0-100 deg")
+        return v
+
+    @field_validator("step_sizes_pct")
+    @classmethod
+    def _sizes(cls, v: list[float]) -> list[float]:
+        for x in v:
+            if not (math.isfinite(x) and 0.0 < x <= 50.0):
+                raise ValueError(f"step size {x:g} % must be above 0 and at most 50 % of span")
+        return v
+
+
+class RampLoop(_Step):
+    """``ramp_loop``: slowly up and down between two angles (dead band plus hysteresis)."""
+
+    type: Literal["ramp_loop"] = "ramp_loop"
+    from_deg: float = Field(ge=0.0, le=100.0, description="lower end of the loop")
+    to_deg: float = Field(ge=0.0, le=100.0, description="upper end of the loop")
+    speed_deg_s: float = Field(0.5, gt=0.0, le=MAX_SPEED_DEG_S, description="loop speed")
+    hold_s: float = Field(2.0, ge=MIN_DWELL_S, le=3600.0, description="hold at each end")
+
+    @model_validator(mode="after")
+    def _order(self) -> RampLoop:
+        if self.to_deg <= self.from_deg:
+            raise ValueError(f"to_deg ({self.to_deg:g}) must be above from_deg "
+                             f"({self.from_deg:g})")
+        return self
+
+
+Step = Annotated[Hold | Ramp | Stroke | Cycles | StepChange | StepSeries | RampLoop,
+                 Field(discriminator="type")]
 Cycles.model_rebuild()
 SequenceSpec = list[Step]
 _ADAPTER: TypeAdapter[list[Step]] = TypeAdapter(list[Step])
@@ -110,6 +205,10 @@ class ExpandedSequence:
     dir: np.ndarray
     next_dir: np.ndarray
     run_deg: float
+    role: np.ndarray | None = None  # ROLE_* per segment (None: all plain)
+
+    def roles(self) -> np.ndarray:
+        return self.role if self.role is not None else np.zeros(self.n, dtype=np.int64)
 
     @property
     def duration_s(self) -> float:
@@ -128,25 +227,31 @@ class ExpandedSequence:
 
     def summary(self) -> list[dict]:
         return [
-            {"kind": "hold" if k == HOLD else "ramp", "t0_s": float(a), "t1_s": float(b),
-             "from_deg": float(p0), "to_deg": float(p1)}
-            for k, a, b, p0, p1 in zip(self.kind, self.t0_s, self.t1_s, self.phi0_deg,
-                                       self.phi1_deg, strict=True)
+            {"kind": "hold" if k == HOLD else ("step" if b == a else "ramp"),
+             "t0_s": float(a), "t1_s": float(b), "from_deg": float(p0), "to_deg": float(p1),
+             "role": _ROLE_NAMES[int(r)]}
+            for k, a, b, p0, p1, r in zip(self.kind, self.t0_s, self.t1_s, self.phi0_deg,
+                                          self.phi1_deg, self.roles(), strict=True)
         ]
+
+
+_ROLE_NAMES = {ROLE_PLAIN: "plain", ROLE_STEP: "step", ROLE_LOOP: "loop"}
 
 
 def expand(steps: list[Step], run_deg: float) -> ExpandedSequence:
     """Expand a validated sequence for a profile of run ``run_deg`` (targets must lie in it)."""
-    prims: list[tuple[int, float, float]] = []  # (kind, duration, target)
+    prims: list[tuple] = []  # (kind, duration, target[, role])
     issues: list[Issue] = []
     _expand_into(steps, run_deg, prims, issues, ())
     if issues:
         raise SequenceError(issues)
-    kinds, t0s, t1s, p0s, p1s = [], [], [], [], []
+    kinds, t0s, t1s, p0s, p1s, roles = [], [], [], [], [], []
     t, phi = 0.0, 0.0
-    for kind, dur, target in prims:
+    for prim in prims:
+        kind, dur, target = prim[0], prim[1], prim[2]
         if kind == RAMP and abs(target - phi) < 1e-12:
             continue
+        roles.append(prim[3] if len(prim) > 3 else ROLE_PLAIN)
         kinds.append(kind)
         t0s.append(t)
         t1s.append(t + dur)
@@ -182,8 +287,14 @@ def expand(steps: list[Step], run_deg: float) -> ExpandedSequence:
         if kind[i] == HOLD:
             dir_[i] = dir_[i - 1] if i > 0 else 1
             next_dir[i] = next_dir[i + 1] if i + 1 < len(kind) else dir_[i]
+    # a step's settling hold followed by the rig's reversal hold keeps its direction, so the
+    # reversal (distributor switch, sec. 8.2 step 7) does not disturb the step response
+    role = np.array(roles, dtype=np.int64)
+    for i in range(len(kind) - 1):
+        if kind[i] == HOLD and kind[i + 1] == HOLD and role[i] == ROLE_STEP:
+            next_dir[i] = dir_[i]
     return ExpandedSequence(kind, np.array(t0s), np.array(t1s), p0, p1, dir_, next_dir,
-                            float(run_deg))
+                            float(run_deg), role)
 
 
 def _expand_into(steps, run_deg, prims, issues, loc) -> None:
@@ -208,6 +319,34 @@ def _expand_into(steps, run_deg, prims, issues, loc) -> None:
             prims.append((RAMP, run_deg / s.speed_deg_s, run_deg))
             prims.append((HOLD, s.open_hold_s, math.nan))
             prims.append((RAMP, run_deg / s.speed_deg_s, 0.0))
+        elif isinstance(s, StepChange):
+            if s.target_deg > run_deg + 1e-9:
+                issues.append(Issue((*here, "target_deg"),
+                                    f"{s.target_deg:g} deg is beyond the profile's run of "
+                                    f"{run_deg:g} deg"))
+                continue
+            prims.append((RAMP, 0.0, s.target_deg, ROLE_STEP))
+            prims.append((HOLD, s.settle_s, math.nan, ROLE_STEP))
+            if s.reversal_s > 0:
+                prims.append((HOLD, s.reversal_s, math.nan))
+        elif isinstance(s, StepSeries):
+            _expand_step_series(s, run_deg, prims, issues, here)
+        elif isinstance(s, RampLoop):
+            for name in ("from_deg", "to_deg"):
+                if getattr(s, name) > run_deg + 1e-9:
+                    issues.append(Issue((*here, name), f"{getattr(s, name):g} deg is beyond "
+                                        f"the profile's run of {run_deg:g} deg"))
+            if issues:
+                continue
+            cur = _current(prims)
+            if abs(cur - s.from_deg) > 1e-12:
+                prims.append((RAMP, abs(cur - s.from_deg) / NOMINAL_SPEED_DEG_S, s.from_deg))
+            span = s.to_deg - s.from_deg
+            prims.append((HOLD, s.hold_s, math.nan))
+            prims.append((RAMP, span / s.speed_deg_s, s.to_deg, ROLE_LOOP))
+            prims.append((HOLD, s.hold_s, math.nan))
+            prims.append((RAMP, span / s.speed_deg_s, s.from_deg, ROLE_LOOP))
+            prims.append((HOLD, s.hold_s, math.nan))
         elif isinstance(s, Cycles):
             for k in range(s.count):
                 start = len(prims)
@@ -221,8 +360,40 @@ def _expand_into(steps, run_deg, prims, issues, loc) -> None:
                     return
 
 
+def _expand_step_series(s: StepSeries, run_deg: float, prims, issues, here) -> None:
+    for i, pos in enumerate(s.positions_deg):
+        if pos > run_deg + 1e-9:
+            issues.append(Issue((*here, "positions_deg", i), f"{pos:g} deg is beyond the "
+                                f"profile's run of {run_deg:g} deg"))
+            continue
+        for j, size in enumerate(s.step_sizes_pct):
+            for d in s.directions:
+                tgt = pos + (1.0 if d == "up" else -1.0) * size / 100.0 * run_deg
+                if tgt < -1e-9 or tgt > run_deg + 1e-9:
+                    issues.append(Issue(
+                        (*here, "step_sizes_pct", j),
+                        f"a {d} step of {size:g} % from {pos:g} deg leaves the run "
+                        f"(0-{run_deg:g} deg)"))
+    if issues:
+        return
+    for pos in s.positions_deg:
+        cur = _current(prims)
+        if abs(cur - pos) > 1e-12:
+            prims.append((RAMP, abs(cur - pos) / s.approach_speed_deg_s, pos))
+        prims.append((HOLD, s.settle_s, math.nan))
+        for size in s.step_sizes_pct:
+            for d in s.directions:
+                tgt = pos + (1.0 if d == "up" else -1.0) * size / 100.0 * run_deg
+                prims.append((RAMP, 0.0, tgt, ROLE_STEP))
+                prims.append((HOLD, s.settle_s, math.nan, ROLE_STEP))
+                prims.append((HOLD, s.reversal_s, math.nan))
+                prims.append((RAMP, 0.0, pos, ROLE_STEP))
+                prims.append((HOLD, s.settle_s, math.nan, ROLE_STEP))
+                prims.append((HOLD, s.reversal_s, math.nan))
+
+
 def _current(prims) -> float:
-    for kind, _dur, target in reversed(prims):
-        if kind == RAMP:
-            return target
+    for prim in reversed(prims):
+        if prim[0] == RAMP:
+            return prim[2]
     return 0.0

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from .actuator_torque import available_torque_nm
 from .controllers.base import controller_init, controller_step
 from .controllers.common import O_DIR, O_DIST, O_I, O_MFEED, O_MREF, O_PREF, O_PSTAR
 from .kinematics import transmission
@@ -87,19 +88,21 @@ from .state import (
     X_XP,
     X_Z,
 )
+from .trace_metrics import trace_metrics
 from .units import BAR, DEG, L_MIN, P_ATM_PA
 
 TRACE_CHANNELS = (
     "time_s", "setpoint_deg", "angle_deg", "actuator_angle_deg", "torque_ref_nm", "torque_nm",
     "pressure_ref_bar", "pressure_bar", "pressure_cap_bar", "pressure_annulus_bar",
     "supply_pressure_bar", "air_pressure_bar", "valve_command", "relief_flow_l_min", "on_stop",
+    "available_torque_nm",
 )
 TRACE_UNITS = {
     "time_s": "s", "setpoint_deg": "deg", "angle_deg": "deg", "actuator_angle_deg": "deg",
     "torque_ref_nm": "N·m", "torque_nm": "N·m", "pressure_ref_bar": "bar", "pressure_bar": "bar",
     "pressure_cap_bar": "bar", "pressure_annulus_bar": "bar", "supply_pressure_bar": "bar",
     "air_pressure_bar": "bar", "valve_command": "1", "relief_flow_l_min": "L/min",
-    "on_stop": "1",
+    "on_stop": "1", "available_torque_nm": "N·m",
 }
 NTR = len(TRACE_CHANNELS)
 STROKE_TOL_FRACTION = 0.01  # a stroke ends when the valve is within 1 % of span of the target
@@ -361,6 +364,7 @@ class SimResult:
     simulated_s: float
     wall_s: float
     sequence: ExpandedSequence
+    test_metrics: dict | None = None  # trace_metrics (steps, loops, strokes, endurance)
 
 
 @dataclass
@@ -409,10 +413,23 @@ def _run(prep: _Prepared, record: bool) -> SimResult:
     wall = time.perf_counter() - t0
     steps = int(metrics[MT_STEPS])
     tr = None
+    tm = None
     if record:
         tr = {name: trace[:steps, i].copy() for i, name in enumerate(TRACE_CHANNELS)}
+        tr["available_torque_nm"] = available_torque_channel(
+            tr["time_s"], tr["angle_deg"], prep.seq, prep.spec.positioner)
+        tm = trace_metrics(tr, prep.seq)
     rm = metrics_from_arrays(metrics, strokes, prep.seq)
-    return SimResult(prep.spec, rm, tr, steps * float(prep.rec["Tc"]), wall, prep.seq)
+    return SimResult(prep.spec, rm, tr, steps * float(prep.rec["Tc"]), wall, prep.seq, tm)
+
+
+def available_torque_channel(t_s, angle_deg, seq: ExpandedSequence,
+                             positioner: PositionerParameters | None,
+                             rated_torque_nm: float | None = None) -> np.ndarray:
+    """The ``available_torque_nm`` channel (:mod:`.actuator_torque`) at the measured angle,
+    with the run direction in force at each sample; the worker computes the same."""
+    i = np.clip(np.searchsorted(seq.t1_s, np.asarray(t_s, float), side="right"), 0, seq.n - 1)
+    return available_torque_nm(angle_deg, seq.dir[i], seq.run_deg, positioner, rated_torque_nm)
 
 
 def simulate(spec: RunSpec | None = None, *, record: bool = True) -> SimResult:

@@ -218,7 +218,9 @@ class Worker:
         t_exec = time.perf_counter()
         out = self.executor.execute(
             claimed.run_id, spec, _Patient(self.store), criteria=snap.get("criteria"),
-            device_max_torque_nm=(snap.get("device") or {}).get("max_allowable_torque_nm"))
+            device_max_torque_nm=(snap.get("device") or {}).get("max_allowable_torque_nm"),
+            device_rated_torque_nm=(snap.get("device") or {}).get("rated_torque_nm"),
+            device_simulated=bool((snap.get("device") or {}).get("simulation")))
         never = threading.Event()
         with_database(lambda: self.store.renew(claimed.run_id), "renew", stop=never)
         with_database(lambda: self.store.finish(

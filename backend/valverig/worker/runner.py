@@ -37,12 +37,14 @@ from ..physics.simulate import (
     TRACE_CHANNELS,
     TRACE_UNITS,
     RunSpec,
+    available_torque_channel,
     close_strokes,
     new_loop_state,
     prepare,
     worker_period_rec,
 )
 from ..physics.state import M_ALPHA, M_PANN, M_PCAP, M_PN, M_PS, M_TORQUE, NM
+from ..physics.trace_metrics import trace_metrics
 from ..physics.units import BAR, DEG
 from .interlocks import Interlocks
 from .link import RigLink, Sample
@@ -52,8 +54,10 @@ log = logging.getLogger(__name__)
 WORKER_CHANNELS = (
     "time_s", "setpoint_deg", "angle_deg", "torque_ref_nm", "torque_nm", "pressure_ref_bar",
     "pressure_bar", "pressure_cap_bar", "pressure_annulus_bar", "supply_pressure_bar",
-    "valve_command",
+    "valve_command", "available_torque_nm",
 )
+_METRIC_CHANNELS = ("time_s", "setpoint_deg", "angle_deg", "torque_ref_nm", "torque_nm",
+                    "available_torque_nm")
 _COLS = [TRACE_CHANNELS.index(c) for c in WORKER_CHANNELS]
 LOCKSTEP_TIMEOUT_S = 2.0  # lockstep (tests, scripts): no sample for this long is stale
 LOCKSTEP_MISS_S = 0.25  # lockstep: a sample not here by then was lost (slow ones are waited for)
@@ -230,7 +234,8 @@ class RunExecutor:
 
     def execute(self, run_id: int, spec: RunSpec, sink: RunSink, *,
                 criteria: dict | None = None, device_max_torque_nm: float | None = None,
-                record_dir: Path | None = None) -> Outcome:
+                record_dir: Path | None = None, device_rated_torque_nm: float | None = None,
+                device_simulated: bool = True) -> Outcome:
         """Run ``spec`` as run ``run_id``; always ends with the rig in its safe state."""
         t_wall = time.perf_counter()
         self.safe_command_at = None
@@ -274,6 +279,20 @@ class RunExecutor:
         n_block = 0
         samples = 0
         starts: list[float] = []
+        # the available-torque channel, as the offline simulator computes it (same function)
+        avail_model = spec.positioner if device_simulated else None
+        i_t, i_a, i_av = (TRACE_CHANNELS.index(c) for c in ("time_s", "angle_deg",
+                                                            "available_torque_nm"))
+        kept: list[np.ndarray] = []  # the channels the trace metrics need, for after the run
+        keep_cols = [TRACE_CHANNELS.index(c) for c in _METRIC_CHANNELS]
+
+        def flush(nb: int) -> None:
+            block[:nb, i_av] = available_torque_channel(block[:nb, i_t], block[:nb, i_a],
+                                                        prep.seq, avail_model,
+                                                        device_rated_torque_nm)
+            kept.append(block[:nb, keep_cols].copy())
+            writer.put({c: block[:nb, j].copy() for c, j in zip(channels, _COLS, strict=True)})
+
         status = "finished"
         reason: str | None = None
         kinds = prep.seg[0]
@@ -346,8 +365,7 @@ class RunExecutor:
                 n_block += 1
                 samples += 1
                 if n_block == block.shape[0]:
-                    writer.put({c: block[:n_block, j].copy() for c, j in zip(channels, _COLS,
-                                                                            strict=True)})
+                    flush(n_block)
                     n_block = 0
                 if watch.cancel.is_set():
                     raise AbortError("cancelled by the operator", status="cancelled")
@@ -369,8 +387,7 @@ class RunExecutor:
                     gc.enable()
                 gc.unfreeze()
         if n_block:
-            writer.put({c: block[:n_block, j].copy() for c, j in zip(channels, _COLS,
-                                                                    strict=True)})
+            flush(n_block)
         # every run ends with a depressurise phase (pump unloaded, relief vented)
         log.debug("run %s loop done in %.2f s", run_id, time.perf_counter() - t_wall)
         depress_csv = self._depressurise(a_ref / DEG + half, status == "finished")
@@ -394,6 +411,10 @@ class RunExecutor:
         wthread.join(timeout=2.0)
         met = metrics_from_arrays(metrics, strokes, prep.seq).to_dict()
         met.pop("time_on_stops_s", None)  # the rig does not see the actuator's stops
+        if kept:
+            cols = np.concatenate(kept)
+            met.update(trace_metrics({c: cols[:, j] for j, c in enumerate(_METRIC_CHANNELS)},
+                                     prep.seq))
         results: list[dict] = []
         verd = None
         if writer_error is not None and status == "finished":
