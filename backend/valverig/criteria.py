@@ -11,6 +11,15 @@ The metric names are those of the simulator's JSON: ``torque_rms_error_pct``,
 ``torque_peak_error_pct``, ``stroke_times_s`` (a list: the window applies to each entry),
 ``final_position_error_deg`` (compared as an absolute value), ``overshoot_deg``,
 ``peak_pressure_bar``.
+
+Any scalar metric of the test types (issue 7: ``step_t63_max_s``, ``dead_band_hysteresis_pct``,
+``torque_margin_min``, ... listed in :data:`valverig.physics.trace_metrics.SCALAR_METRICS`)
+takes a generic limit under ``metrics``: a minimum, a maximum, or a tolerance around a
+nominal value, each with an optional marginal band inside the limit::
+
+    Criteria(metrics={"torque_margin_min": {"min": 1.25, "marginal": 0.25},
+                      "step_t63_max_s": {"nominal": 0.5, "tolerance": 0.1}})
+    # margin 1.6 -> pass, 1.4 -> marginal (within 0.25 of the minimum), 1.2 -> fail
 """
 
 from __future__ import annotations
@@ -216,6 +225,95 @@ class StrokeTimeWindow(_Criterion):
         return out
 
 
+_EXTRA_SCALARS = {
+    "torque_rms_error_pct": "torque RMS error [% of max]",
+    "torque_peak_error_pct": "torque peak error [% of max]",
+    "final_position_error_deg": "final position error [deg]",
+    "overshoot_deg": "overshoot [deg]",
+    "peak_pressure_bar": "peak pressure [bar]",
+}
+
+
+def known_metrics() -> dict[str, str]:
+    """Scalar metrics a generic limit may name, with their descriptions."""
+    from valverig.physics.trace_metrics import SCALAR_METRICS
+
+    return {**_EXTRA_SCALARS, **SCALAR_METRICS}
+
+
+class MetricLimit(_Criterion):
+    """A generic limit on one scalar metric: ``min``, ``max``, both, or ``nominal`` ±
+    ``tolerance``; ``marginal`` is a band inside the limits (a value within ``marginal`` of a
+    limit is marginal)."""
+
+    min: float | None = Field(None, description="smallest value that passes")
+    max: float | None = Field(None, description="largest value that passes")
+    nominal: float | None = Field(None, description="nominal value (with tolerance)")
+    tolerance: float | None = Field(None, gt=0.0, description="allowed |value - nominal|")
+    marginal: float | None = Field(None, gt=0.0,
+                                   description="band inside each limit that is marginal")
+
+    @model_validator(mode="after")
+    def _check(self) -> MetricLimit:
+        if (self.nominal is None) != (self.tolerance is None):
+            raise ValueError("nominal and tolerance go together")
+        if self.nominal is not None and (self.min is not None or self.max is not None):
+            raise ValueError("give either nominal ± tolerance or min/max, not both")
+        if self.nominal is None and self.min is None and self.max is None:
+            raise ValueError("a limit needs min, max or nominal ± tolerance")
+        lo, hi = self.bounds()
+        if lo is not None and hi is not None and lo > hi:
+            raise ValueError(f"min ({_fmt(lo)}) is above max ({_fmt(hi)})")
+        if self.marginal is not None and lo is not None and hi is not None \
+                and 2 * self.marginal > hi - lo:
+            raise ValueError("the marginal band is wider than half the window")
+        return self
+
+    def bounds(self) -> tuple[float | None, float | None]:
+        if self.nominal is not None and self.tolerance is not None:
+            return self.nominal - self.tolerance, self.nominal + self.tolerance
+        return self.min, self.max
+
+    def judge(self, value: float) -> Outcome:
+        lo, hi = self.bounds()
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            return Outcome.FAIL
+        m = self.marginal
+        if m is not None and ((lo is not None and value < lo + m)
+                              or (hi is not None and value > hi - m)):
+            return Outcome.MARGINAL
+        return Outcome.PASS
+
+    def describe(self, name: str) -> str:
+        if self.nominal is not None:
+            s = f"{name} = {_fmt(self.nominal)} ± {_fmt(self.tolerance or 0)}"
+        elif self.min is not None and self.max is not None:
+            s = f"{name} in {_fmt(self.min)}–{_fmt(self.max)}"
+        elif self.min is not None:
+            s = f"{name} ≥ {_fmt(self.min)}"
+        else:
+            s = f"{name} ≤ {_fmt(self.max or 0)}"
+        if self.marginal is not None:
+            s += f" (marginal within {_fmt(self.marginal)} of the limit)"
+        return s
+
+
+class _NamedLimit:
+    """A MetricLimit bound to its metric name (what Criteria.items() yields)."""
+
+    def __init__(self, name: str, limit: MetricLimit) -> None:
+        self.name, self.limit_ = name, limit
+
+    def __str__(self) -> str:
+        return self.limit_.describe(self.name)
+
+    def evaluate(self, metrics: Mapping[str, Any]) -> list[CriterionResult]:
+        value = _number(metrics.get(self.name))
+        outcome = Outcome.FAIL if value is None else self.limit_.judge(value)
+        return [_result(self.name, self.limit_.model_dump(exclude_none=True), value, outcome,
+                        str(self))]
+
+
 class Criteria(BaseModel):
     """A job's pass/fail criteria; every criterion is optional."""
 
@@ -235,12 +333,30 @@ class Criteria(BaseModel):
     )
     overshoot_deg: OvershootLimit | None = None
     peak_pressure_bar: PeakPressureLimit | None = None
+    metrics: dict[str, MetricLimit] | None = Field(
+        None,
+        description="generic limits by metric name (min, max or nominal ± tolerance, optional "
+                    "marginal band); names: the scalar metrics of README 'Test types and "
+                    "metrics'")
 
-    def items(self) -> Iterable[UpperLimit | StrokeTimeWindow]:
+    @model_validator(mode="after")
+    def _known(self) -> Criteria:
+        known = known_metrics()
+        for name in self.metrics or {}:
+            if name not in known:
+                raise ValueError(f"unknown metric {name!r}; choose one of "
+                                 + ", ".join(sorted(known)))
+        return self
+
+    def items(self) -> Iterable[UpperLimit | StrokeTimeWindow | _NamedLimit]:
         for name in type(self).model_fields:
+            if name == "metrics":
+                continue
             c = getattr(self, name)
             if c is not None:
                 yield c
+        for name, lim in sorted((self.metrics or {}).items()):
+            yield _NamedLimit(name, lim)
 
     def __bool__(self) -> bool:
         return any(True for _ in self.items())

@@ -52,7 +52,7 @@ def seed(session: Session) -> list[str]:
             manufacturer="valverig demo", actuator_type="scotch_yoke",
             description="simulated pneumatic single-acting scotch-yoke actuator with a PI "
                         "positioner (physics defaults)",
-            rated_torque_nm=5000.0, max_allowable_torque_nm=7500.0, supply_pressure_bar=6.0,
+            rated_torque_nm=7000.0, max_allowable_torque_nm=7500.0, supply_pressure_bar=6.0,
             simulation=PositionerParameters(),
         )
         done.append(f"device {DEMO_SERIAL}")

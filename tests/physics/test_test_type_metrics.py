@@ -1,0 +1,117 @@
+"""Issue 7: the metric functions against hand-built signals with known answers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from valverig.criteria import Criteria, evaluate, verdict
+from valverig.physics.hysteresis import loop_metrics
+from valverig.physics.sequence import (
+    ROLE_LOOP,
+    ROLE_STEP,
+    SequenceError,
+    expand,
+    parse_sequence,
+)
+from valverig.physics.step_response import step_metrics
+
+SPAN = 90.0
+T = np.arange(0.0, 10.0, 0.002)
+
+
+def test_first_order_step_gives_its_t63_t86_and_time_constant():
+    tau = 0.8
+    x = 40.0 + 4.5 * (1.0 - np.exp(-T / tau))
+    m = step_metrics(T, x, t_step_s=0.0, setpoint_from_deg=40.0, commanded_deg=44.5,
+                     span_deg=SPAN)
+    assert m.t63_s == pytest.approx(tau, abs=0.005)
+    assert m.t86_s == pytest.approx(2 * tau, abs=0.005)
+    assert m.time_constant_s == pytest.approx(tau, rel=1e-3)
+    assert m.travel_gain == pytest.approx(1.0, abs=1e-3)
+    assert m.overshoot_pct == pytest.approx(0.0, abs=0.01)
+
+
+def test_pure_dead_time_is_measured():
+    td = 0.35
+    x = np.where(T < td, 10.0, 12.0)
+    m = step_metrics(T, x, t_step_s=0.0, setpoint_from_deg=10.0, commanded_deg=13.0,
+                     span_deg=SPAN)
+    assert m.dead_time_s == pytest.approx(td, abs=0.003)
+    assert m.travel_gain == pytest.approx(2.0 / 3.0, rel=1e-3)
+    assert m.t63_s == pytest.approx(td, abs=0.003)
+
+
+def test_second_order_overshoot_is_measured():
+    zeta, wn = 0.3, 6.0
+    wd = wn * math.sqrt(1 - zeta**2)
+    y = 1 - np.exp(-zeta * wn * T) * (np.cos(wd * T) + zeta / math.sqrt(1 - zeta**2)
+                                      * np.sin(wd * T))
+    x = 20.0 + 2.0 * y
+    m = step_metrics(T, x, t_step_s=0.0, setpoint_from_deg=20.0, commanded_deg=22.0,
+                     span_deg=SPAN)
+    expected = 100.0 * math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2))  # 37.2 %
+    assert m.overshoot_pct == pytest.approx(expected, rel=0.01)
+    assert m.settling_time_s is not None and m.settling_time_s > 4.0 / (zeta * wn) * 0.5
+
+
+def test_hysteresis_loop_of_known_width():
+    width = 0.9  # deg: x lags the setpoint by width/2 on the way up and leads on the way down
+    s_up = np.linspace(30.0, 60.0, 3000)
+    s_dn = s_up[::-1]
+    m = loop_metrics(s_up, s_up - width / 2, s_dn, s_dn + width / 2, span_deg=SPAN)
+    assert m.dead_band_hysteresis_pct == pytest.approx(100.0 * width / SPAN, rel=1e-6)
+    assert m.dynamic_error_band_pct == pytest.approx(100.0 * width / SPAN, rel=1e-6)
+
+
+def test_loop_ignores_the_first_and_last_ten_percent():
+    s_up = np.linspace(30.0, 60.0, 3001)
+    s_dn = s_up[::-1]
+    x_up = s_up - 0.2
+    x_up[s_up < 32.0] = 25.0  # a start transient inside the ignored 10 %
+    m = loop_metrics(s_up, x_up, s_dn, s_dn + 0.2, span_deg=SPAN)
+    assert m.dead_band_hysteresis_pct == pytest.approx(100.0 * 0.4 / SPAN, rel=1e-3)
+
+
+def test_step_series_expands_with_known_duration_and_roles():
+    steps = parse_sequence([{"type": "step_series", "positions_deg": [45.0],
+                             "step_sizes_pct": [1.0, 2.0], "directions": ["up", "down"],
+                             "settle_s": 4.0, "reversal_s": 2.0}])
+    seq = expand(steps, 90.0)
+    n_steps = int(np.sum((seq.roles() == ROLE_STEP) & (seq.t1_s == seq.t0_s)))
+    assert n_steps == 8
+    assert seq.duration_s == pytest.approx(45.0 / 8.1933 + 4.0 + 8 * 6.0, rel=1e-3)
+    loop = expand(parse_sequence([{"type": "ramp_loop", "from_deg": 40, "to_deg": 50,
+                                   "speed_deg_s": 0.5}]), 90.0)
+    assert int(np.sum(loop.roles() == ROLE_LOOP)) == 2
+    assert loop.duration_s == pytest.approx(40 / 8.1933 + 3 * 2.0 + 2 * 20.0, rel=1e-3)
+
+
+def test_sequence_templates_refuse_bad_input_naming_the_field():
+    with pytest.raises(SequenceError) as err:
+        expand(parse_sequence([{"type": "step_series", "positions_deg": [88.0],
+                                "step_sizes_pct": [5.0]}]), 90.0)
+    assert "step_sizes_pct" in str(err.value.issues[0].loc)
+    with pytest.raises(SequenceError):
+        parse_sequence([{"type": "ramp_loop", "from_deg": 50, "to_deg": 40}])
+    with pytest.raises(SequenceError):
+        parse_sequence([{"type": "step", "target_deg": 120}])
+
+
+def test_generic_metric_limits_min_max_nominal_and_marginal():
+    c = Criteria.model_validate({"metrics": {
+        "torque_margin_min": {"min": 1.25, "marginal": 0.25},
+        "step_t63_max_s": {"nominal": 0.5, "tolerance": 0.1, "marginal": 0.02},
+    }})
+    outcomes = {r["name"]: r["outcome"] for r in evaluate(c, {"torque_margin_min": 1.6,
+                                                              "step_t63_max_s": 0.59})}
+    assert outcomes == {"torque_margin_min": "pass", "step_t63_max_s": "marginal"}
+    res = evaluate(c, {"torque_margin_min": 1.2, "step_t63_max_s": 0.5})
+    assert verdict(res) == "fail"
+    assert verdict(evaluate(c, {"torque_margin_min": 1.4, "step_t63_max_s": 0.5})) == "marginal"
+    with pytest.raises(ValueError, match="unknown metric"):
+        Criteria.model_validate({"metrics": {"nonsense": {"max": 1}}})
+    with pytest.raises(ValueError, match="min"):
+        Criteria.model_validate({"metrics": {"torque_margin_min": {"min": 3, "max": 2}}})
