@@ -36,7 +36,7 @@ def test_first_order_step_gives_its_t63_t86_and_time_constant():
 
 def test_pure_dead_time_is_measured():
     td = 0.35
-    x = np.where(T < td, 10.0, 12.0)
+    x = np.where(td > T, 10.0, 12.0)
     m = step_metrics(T, x, t_step_s=0.0, setpoint_from_deg=10.0, commanded_deg=13.0,
                      span_deg=SPAN)
     assert m.dead_time_s == pytest.approx(td, abs=0.003)
