@@ -55,7 +55,8 @@ def _run(client, db, profile: int, device: int, sequence: list[dict]) -> dict:
     r = client.post(f"/api/v1/jobs/{job['id']}/runs", json={})
     assert r.status_code == 202, r.text
     run_id = r.json()["id"]
-    w = Worker(WorkerOptions(rig="sim-1", database_url=db.url, pacing="lockstep", max_runs=1))
+    w = Worker(WorkerOptions(rig="sim-1", database_url=db.url, pacing="lockstep", max_runs=1,
+                             lease_s=120.0))
     w.open()
     w.serve_forever()
     run = client.get(f"/api/v1/runs/{run_id}").json()
@@ -71,9 +72,14 @@ def test_known_dead_band_and_lag_are_recovered_through_the_api(client, db):
     assert len(steps["steps"]) == 4
     tau = steps["step_time_constant_median_s"]
     assert tau == pytest.approx(LAG_S, rel=0.10)
-    for s in steps["steps"]:
-        assert s["t86_s"] - s["t63_s"] == pytest.approx(LAG_S, rel=0.25)  # first order
-        assert s["travel_gain"] == pytest.approx(1.0, abs=0.2)
+    ups = [s for s in steps["steps"] if s["commanded_step_pct"] > 0]
+    downs = [s for s in steps["steps"] if s["commanded_step_pct"] < 0]
+    assert len(ups) == len(downs) == 2
+    for s in ups:  # no reversal before them: a plain first-order response, T86 - T63 = τ
+        assert s["t86_s"] - s["t63_s"] == pytest.approx(LAG_S, rel=0.15), steps["steps"]
+        assert s["travel_gain"] == pytest.approx(1.0, abs=0.05)
+    for s in downs:  # after a reversal the dead band eats part of the step
+        assert s["travel_gain"] < 1.0
     loop = _run(client, db, profile, device, [{
         "type": "ramp_loop", "from_deg": 44.0, "to_deg": 48.0, "speed_deg_s": SPEED}])
     assert len(loop["loops"]) == 1
