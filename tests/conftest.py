@@ -20,7 +20,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from auth_helpers import TEST_PASSWORD, make_client
 from pg_schema import drop_postgres_schema, make_postgres_schema
 
-TABLES = ("run_artifacts", "run_trace_chunks", "runs", "jobs", "devices", "profiles", "rigs")
+TABLES = ("run_artifacts", "run_trace_chunks", "runs", "rig_calibrations", "jobs", "devices",
+          "profiles", "rigs")
 # children first (SQLite deletes in this order); the audit log refuses DELETE by a trigger
 ACCOUNT_TABLES = ("audit_log", "login_attempts", "browser_sessions", "api_tokens", "users")
 SQLITE_AUDIT_NO_DELETE = ("CREATE TRIGGER audit_log_no_delete BEFORE DELETE ON audit_log "

@@ -56,3 +56,16 @@ def test_sizing_refuses_an_undersized_device_and_passes_a_sized_one():
     assert not weak.ok and any("maximum allowable" in r for r in weak.reasons)
     assert sizing_check(six, rated_torque_nm=5000.0, max_allowable_torque_nm=7500.0,
                         safety_factor=1.0).ok
+
+
+def test_positioner_gains_x10_hunt_but_are_not_flagged_unstable_as_in_simulation():
+    # physics.md sec. 10: x10 positioner gains make the actuator hunt (+172 % RMS for B), the
+    # full model does not diverge; the linear check sees the positioner unstable on its own,
+    # not made unstable by the rig
+    x10 = PositionerParameters(kp_per_rad=200.0, ki_per_rad_s=100.0)
+    res = _check("pressure_limitation", positioner=x10)
+    assert res.verdict == "marginal" and res.positioner_hunts
+    sim = simulate(RunSpec(strategy="pressure_limitation", positioner=x10), record=False)
+    nominal = simulate(RunSpec(strategy="pressure_limitation"), record=False)
+    assert sim.metrics.stable
+    assert sim.metrics.torque_rms_error_pct > 2 * nominal.metrics.torque_rms_error_pct

@@ -55,13 +55,13 @@ def _validated(session: Session, *, profile_id: int, device_id: int, sequence: l
 
 def create(session: Session, *, name: str, profile_id: int, device_id: int, strategy: str,
            sequence: list[Step], criteria: Criteria, controller_overrides: dict[str, Any],
-           description: str = "") -> Job:
+           description: str = "", safety_factor: float | None = None) -> Job:
     seq = _validated(session, profile_id=profile_id, device_id=device_id, sequence=sequence,
                      controller_overrides=controller_overrides)
     row = Job(name=name, description=description, profile_id=profile_id, device_id=device_id,
               strategy=strategy, sequence=seq,
               criteria=criteria.model_dump(mode="json", exclude_none=True),
-              controller_overrides=dict(controller_overrides))
+              controller_overrides=dict(controller_overrides), safety_factor=safety_factor)
     session.add(row)
     session.flush()
     return row
@@ -70,7 +70,7 @@ def create(session: Session, *, name: str, profile_id: int, device_id: int, stra
 def replace(session: Session, job_id: int, *, if_match: int | None = None, name: str,
             profile_id: int, device_id: int, strategy: str, sequence: list[Step],
             criteria: Criteria, controller_overrides: dict[str, Any],
-            description: str = "") -> Job:
+            description: str = "", safety_factor: float | None = None) -> Job:
     row = get(session, job_id)
     check_revision(f"job {job_id}", row.revision, if_match)
     seq = _validated(session, profile_id=profile_id, device_id=device_id, sequence=sequence,
@@ -79,6 +79,7 @@ def replace(session: Session, job_id: int, *, if_match: int | None = None, name:
     row.profile_id, row.device_id, row.sequence = profile_id, device_id, seq
     row.criteria = criteria.model_dump(mode="json", exclude_none=True)
     row.controller_overrides = dict(controller_overrides)
+    row.safety_factor = safety_factor
     row.revision += 1
     row.updated_at = utcnow()
     session.flush()
@@ -111,3 +112,14 @@ def set_retired(session: Session, job_id: int, retired: bool) -> Job:
 
 def profile_run_deg(session: Session, job: Job) -> float:
     return session.scalar(select(Profile.run_deg).where(Profile.id == job.profile_id)) or 0.0
+
+
+def preview(session: Session, *, profile_id: int, sequence: list[Step]) -> dict[str, Any]:
+    """The expanded sequence for a profile's run: duration and (the first 2000) segments."""
+    profile = _referenced(session, Profile, profile_id, "profile_id", "profile")
+    try:
+        seq = expand(sequence, profile.run_deg)
+    except SequenceError as err:
+        raise InvalidError([Issue(("sequence", *i.loc), i.reason) for i in err.issues]) from err
+    return {"duration_s": seq.duration_s, "n_segments": seq.n,
+            "segments": seq.summary()[:2000]}

@@ -8,13 +8,14 @@ them back aware). Parameter sets are JSON; curves and traces are binary arrays
 
 from __future__ import annotations
 
-from datetime import UTC, datetime
+from datetime import UTC, date, datetime
 from typing import Any, ClassVar
 
 from sqlalchemy import (
     JSON,
     Boolean,
     CheckConstraint,
+    Date,
     DateTime,
     Float,
     ForeignKey,
@@ -152,6 +153,8 @@ class Job(Base):
     sequence: Mapped[list[Any]] = mapped_column(JSON)
     criteria: Mapped[dict[str, Any]] = mapped_column(JSON)
     controller_overrides: Mapped[dict[str, Any]] = mapped_column(JSON)
+    # sizing check (issue 7): null means the default 1.25 (migration 0006)
+    safety_factor: Mapped[float | None] = mapped_column(Float, nullable=True)
     revision: Mapped[int] = mapped_column(Integer, default=1)
     retired: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
@@ -185,6 +188,27 @@ class Rig(Base):
     revision: Mapped[int] = mapped_column(Integer, default=1)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+CALIBRATED_SENSORS = ("torque_transducer", "angle_encoder", "pressure_transducer_cap",
+                      "pressure_transducer_annulus", "pressure_transducer_source")
+
+
+class RigCalibration(Base):
+    """One calibration certificate of one of a rig's sensors (migration 0006); appended,
+    never edited: the latest record per sensor is in force."""
+
+    __tablename__ = "rig_calibrations"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    rig_id: Mapped[int] = mapped_column(ForeignKey("rigs.id", ondelete="RESTRICT"), index=True)
+    sensor: Mapped[str] = mapped_column(String(64))
+    certificate_id: Mapped[str] = mapped_column(String(200))
+    calibrated_on: Mapped[date] = mapped_column(Date)
+    due_on: Mapped[date] = mapped_column(Date)
+    notes: Mapped[str] = mapped_column(Text, default="")
+    created_by: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 
 class Run(Base):

@@ -6,16 +6,20 @@ from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
 
+import numpy as np
 from sqlalchemy import ColumnElement, func, select, update
 from sqlalchemy.orm import Session, undefer
 
 from valverig.criteria import Criteria
 from valverig.physics.errors import Issue, ReachError
-from valverig.physics.parameters import ControllerSettings
+from valverig.physics.parameters import ControllerSettings, PositionerParameters
 from valverig.physics.profiles import check_reach, pressure_needs
-from valverig.physics.sequence import expand, parse_sequence
+from valverig.physics.sequence import NOMINAL_SPEED_DEG_S, RAMP, expand, parse_sequence
+from valverig.physics.sizing import DEFAULT_SAFETY_FACTOR, sizing_check
+from valverig.physics.stability import stability_check
 from valverig.version import SOFTWARE_VERSION
 
+from . import calibrations as cal_svc
 from . import jobs as jobs_svc
 from . import profiles as profiles_svc
 from . import rigs as rigs_svc
@@ -44,6 +48,44 @@ def _pick_rig(session: Session, rig_name: str | None) -> Rig:
                                   + (", ".join(available) or "(none registered)"))],
                            ctx={"choices": available})
     return rigs_svc.get_by_name(session, rig_name)
+
+
+def job_checks(session: Session, *, job: Job, rig: Rig, control_rate_hz: float) -> dict:
+    """The checks of a run of ``job`` on ``rig`` (issue 7): sizing of the device against the
+    profile's six points, the coupled stability check, the rig's calibration state, and what
+    of it refuses the run without an override."""
+    prow = profiles_svc.get(session, job.profile_id)
+    profile = profiles_svc.to_torque_profile(prow)
+    device = session.get(Device, job.device_id)
+    assert device is not None
+    sf = job.safety_factor if job.safety_factor is not None else DEFAULT_SAFETY_FACTOR
+    sizing = sizing_check(profile.six_points(), rated_torque_nm=device.rated_torque_nm,
+                          max_allowable_torque_nm=device.max_allowable_torque_nm,
+                          safety_factor=sf).to_dict()
+    rig_params = rigs_svc.parameters_of(rig)
+    controller = ControllerSettings(**{"rate_hz": control_rate_hz, **job.controller_overrides})
+    if device.simulation is None:
+        stability: dict[str, Any] = {
+            "verdict": "not_checked",
+            "reason": "the device has no simulation parameters: no model of its positioner"}
+    else:
+        seq = expand(parse_sequence(job.sequence), profile.run_deg)
+        moving = (seq.kind == RAMP) & (seq.t1_s > seq.t0_s)
+        speeds = np.abs(seq.phi1_deg - seq.phi0_deg)[moving] / (seq.t1_s - seq.t0_s)[moving]
+        speed = float(speeds.max()) if len(speeds) else NOMINAL_SPEED_DEG_S
+        stability = stability_check(
+            strategy=job.strategy, profile=profile, rig=rig_params,
+            positioner=PositionerParameters.model_validate(device.simulation),
+            controller=controller, speed_deg_s=speed).to_dict()
+        stability.pop("points", None)
+        stability["speed_deg_s"] = speed
+    refused = []
+    if not sizing["ok"]:
+        refused.append("sizing")
+    if stability["verdict"] == "unstable":
+        refused.append("stability")
+    return {"rig": rig.name, "sizing": sizing, "stability": stability,
+            "calibration": cal_svc.state(session, rig), "refused": refused}
 
 
 def build_snapshot(session: Session, *, job: Job, rig: Rig, control_rate_hz: float
@@ -94,18 +136,47 @@ def build_snapshot(session: Session, *, job: Job, rig: Rig, control_rate_hz: flo
         "rig": {"id": rig.id, "name": rig.name, "simulated": rig.simulated,
                 "parameters": rig_params.model_dump(mode="json")},
         "pressure_needed_bar": pressure_needed,
+        "safety_factor": job.safety_factor if job.safety_factor is not None
+        else DEFAULT_SAFETY_FACTOR,
     }
     return snapshot, duration
 
 
 def queue(session: Session, *, job_id: int, rig_name: str | None, control_rate_hz: float,
-          operator: str | None = None) -> Run:
+          operator: str | None = None, override_sizing: bool = False,
+          override_stability: bool = False, override_reason: str | None = None) -> Run:
+    """Queue a run. Refused (422) when the rig cannot reach the profile, when the device is
+    undersized (unless ``override_sizing``) or the job is predicted unstable (unless
+    ``override_stability``); overrides are recorded in the snapshot (and audited by the
+    route)."""
     job = jobs_svc.get(session, job_id)
     if job.retired:
         raise InvalidError([Issue(("job_id",), f"job {job_id} is retired")], where="path")
     rig = _pick_rig(session, rig_name)
     snapshot, duration = build_snapshot(session, job=job, rig=rig,
                                         control_rate_hz=control_rate_hz)
+    checks = job_checks(session, job=job, rig=rig, control_rate_hz=control_rate_hz)
+    sizing, stab = checks["sizing"], checks["stability"]
+    if not sizing["ok"] and not override_sizing:
+        raise InvalidError(
+            [Issue(("device",), "the device is undersized for the profile: "
+                   + "; ".join(sizing["reasons"])
+                   + " (queue with override_sizing and override_reason to run anyway)")],
+            type="undersized_device", ctx={"sizing": sizing})
+    if stab["verdict"] == "unstable" and not override_stability:
+        where = stab["where"]
+        raise InvalidError(
+            [Issue(("stability",), "the job is predicted unstable: rig and positioner coupled "
+                   f"lose stability near {stab['tightest_hz']:.1f} Hz ({where['direction']} "
+                   f"run at {where['opening_deg']:.0f} deg, {where['pressure_bar']:.0f} bar); "
+                   "queue with override_stability and override_reason to run anyway")],
+            type="unstable_job", ctx={"stability": stab})
+    overrides = [n for n, on in (("sizing", override_sizing and not sizing["ok"]),
+                                 ("stability", override_stability
+                                  and stab["verdict"] == "unstable")) if on]
+    snapshot["checks"] = {**checks, "overridden": overrides,
+                          "override_reason": override_reason if overrides else None}
+    snapshot["calibration"] = checks["calibration"]
     run = Run(job_id=job.id, profile_id=job.profile_id, device_id=job.device_id, rig_id=rig.id,
               status="queued", strategy=job.strategy, operator=operator,
               software_version=SOFTWARE_VERSION, expected_duration_s=duration,
@@ -206,3 +277,8 @@ def cancel(session: Session, run_id: int) -> Run:
                                    "or running run can be cancelled")], where="path",
                             type="state")
     return row
+
+
+def pick_rig(session: Session, rig_name: str | None) -> Rig:
+    """The named rig, or the only registered one (422 naming the choices otherwise)."""
+    return _pick_rig(session, rig_name)

@@ -28,10 +28,16 @@ The shaft damping b is the seals' viscous term plus the describing-function damp
 kinetic seal friction for an oscillation whose velocity amplitude is the stroke speed,
 c_eq = 4 T_k/(π ω) (sec. 8.3): the linear model has no other way to see that Coulomb friction
 stops small oscillations, and without it every stick/slip actuator would look unstable.
-``stable``: Z = 0 at every point and the vector margin min_ω |1 + L_int| ≥ 0.3;
-``marginal``: a smaller vector margin, or Z > 0 at isolated points (at most a quarter of
-them: the operating point sits on the boundary, e.g. strategy A at mid-travel);
-``unstable``: Z > 0 over more than a quarter of the stroke. The margin reported is the
+What the rig is judged on is the unstable poles the coupling *adds*, Z - P: a positioner
+that is unstable on its own in the linear model (P > 0, e.g. a frictionless one, or gains
+x10) hunts in a small limit cycle that its dead band, valve saturation and friction bound,
+whatever the rig does (the full simulation shows it as extra tracking error, not as a
+divergence): that is reported as ``positioner_hunts`` and makes the verdict at most
+``marginal``.
+``stable``: Z = P = 0 at every point and the vector margin min_ω |1 + L_int| ≥ 0.3;
+``marginal``: a smaller vector margin, the positioner hunting, or Z > P at isolated points
+(at most a quarter of them: the operating point sits on the boundary, e.g. strategy A at
+mid-travel); ``unstable``: Z > P over more than a quarter of the stroke. The margin reported is the
 smallest vector margin (at the worst point) and the frequency where it is tightest. The small-gain
 ratio of sec. 5 (max |Krig_rot|/|K_pos|, only sufficient) is reported beside it.
 """
@@ -75,7 +81,8 @@ class PointResult:
     direction: str
     opening_deg: float
     pressure_bar: float
-    unstable_poles: int
+    unstable_poles: int  # Z: closed loop, rig and positioner coupled
+    positioner_unstable_poles: int  # P: the positioner alone on a free shaft (it hunts)
     vector_margin: float
     tightest_hz: float
 
@@ -88,6 +95,7 @@ class StabilityResult:
     where: dict
     small_gain_ratio: float
     small_gain_satisfied: bool
+    positioner_hunts: bool  # the positioner alone is unstable somewhere (a limit cycle)
     points: list[PointResult]
 
     def to_dict(self) -> dict:
@@ -236,13 +244,17 @@ def stability_check(*, strategy: str, profile: TorqueProfile, rig: RigParameters
             N = _winding(f)  # counter-clockwise encirclements of -1 by L_int
             Z = max(P - N, 0)
             k = int(np.argmin(np.abs(f)))
-            points.append(PointResult(name, float(phi), pressure / BAR, int(Z),
+            points.append(PointResult(name, float(phi), pressure / BAR, int(Z), int(P),
                                       float(np.abs(f[k])), float(W_GRID[k] / (2 * math.pi))))
-    worst = min(points, key=lambda p: (-p.unstable_poles, p.vector_margin))
-    n_unstable = sum(1 for p in points if p.unstable_poles > 0)
+    def added(p: PointResult) -> int:  # unstable poles the coupling with the rig adds
+        return p.unstable_poles - p.positioner_unstable_poles
+
+    worst = min(points, key=lambda p: (-added(p), p.vector_margin))
+    n_unstable = sum(1 for p in points if added(p) > 0)
+    hunts = any(p.positioner_unstable_poles > 0 for p in points)
     if n_unstable > UNSTABLE_FRACTION * len(points):
         verdict = "unstable"
-    elif n_unstable or worst.vector_margin < MARGINAL_VECTOR_MARGIN:
+    elif n_unstable or hunts or worst.vector_margin < MARGINAL_VECTOR_MARGIN:
         verdict = "marginal"
     else:
         verdict = "stable"
@@ -251,7 +263,7 @@ def stability_check(*, strategy: str, profile: TorqueProfile, rig: RigParameters
         verdict, worst.vector_margin, worst.tightest_hz,
         {"direction": worst.direction, "opening_deg": worst.opening_deg,
          "pressure_bar": worst.pressure_bar},
-        sg, sg < 1.0, points)
+        sg, sg < 1.0, hunts, points)
 
 
 def small_gain_ratio(*, strategy: str, profile: TorqueProfile, rig: RigParameters,

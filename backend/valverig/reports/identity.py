@@ -29,6 +29,8 @@ class RunIdentity:
     started_at: datetime | None
     finished_at: datetime | None
     abort_reason: str | None
+    calibration: str = "not recorded (queued before calibration records)"
+    calibration_expired: bool = False
 
     @classmethod
     def from_run(cls, *, run_id: int, status: str, verdict: str | None, rig: str,
@@ -47,7 +49,8 @@ class RunIdentity:
                    job_revision=job.get("revision"), rig=rig, operator=operator,
                    strategy=strategy, software_version=software_version,
                    dbc_version=snapshot.get("dbc_version"), started_at=started_at,
-                   finished_at=finished_at, abort_reason=abort_reason)
+                   finished_at=finished_at, abort_reason=abort_reason,
+                   **_calibration(snapshot.get("calibration")))
 
     @property
     def profile_label(self) -> str:
@@ -58,6 +61,23 @@ class RunIdentity:
     def job_label(self) -> str:
         rev = f" rev {self.job_revision}" if self.job_revision else ""
         return f"{self.job_name} (job {self.job_id}{rev})" if self.job_id else self.job_name
+
+
+def _calibration(cal: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The calibration line of the report from the snapshot's calibration state."""
+    if not cal:
+        return {}
+    state = str(cal.get("state", "?"))
+    sensors = cal.get("sensors") or []
+    due = ", ".join(f"{s.get('sensor')} {s.get('certificate_id')} due {s.get('due_on')}"
+                    + (" EXPIRED" if s.get("status") == "expired" else "") for s in sensors)
+    text = {"none": "no calibration records for this rig",
+            "valid": "valid", "incomplete": "incomplete (missing: "
+            + ", ".join(cal.get("missing_sensors") or []) + ")",
+            "expired": "EXPIRED (" + ", ".join(cal.get("expired_sensors") or []) + ")"
+            }.get(state, state)
+    return {"calibration": text + (f"; {due}" if due else ""),
+            "calibration_expired": bool(cal.get("expired"))}
 
 
 def local_time(t: datetime | None) -> str:

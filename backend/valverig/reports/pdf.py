@@ -99,6 +99,7 @@ def report_pdf(*, ident: RunIdentity, trace: Mapping[str, np.ndarray],
     ]
     if ident.abort_reason:
         ident_rows.append(("abort reason", ident.abort_reason))
+    ident_rows.append(("calibration", ident.calibration))
     half = (len(ident_rows) + 1) // 2
     left, right = ident_rows[:half], ident_rows[half:]
     rows = [[_p(a[0], small), _p(a[1], small),
@@ -114,7 +115,10 @@ def report_pdf(*, ident: RunIdentity, trace: Mapping[str, np.ndarray],
     else:
         story.append(_p("No trace was recorded.", small))
     story.append(_p("Metrics", h2))
-    m_rows = [[_p(k, small), _p(_fmt(v), small)] for k, v in (metrics or {}).items()]
+    # scalar metrics only (the per-step, per-loop and per-stroke lists stay in the archive)
+    m_rows = [[_p(k, small), _p(_fmt(v), small)] for k, v in (metrics or {}).items()
+              if v is not None and not isinstance(v, dict)
+              and not (isinstance(v, list) and any(isinstance(x, dict) for x in v))]
     if m_rows:
         mt = Table(m_rows, colWidths=[60 * mm, 116 * mm])
         mt.setStyle(grid)
@@ -142,6 +146,10 @@ def report_pdf(*, ident: RunIdentity, trace: Mapping[str, np.ndarray],
                                       textColor=OUTCOME_COLOURS.get(ident.verdict or "",
                                                                     colors.black))
     story.append(_p(f"Verdict: {verdict.upper() if ident.verdict else verdict}", vstyle))
+    if ident.calibration_expired:
+        warn = styles["Heading2"].clone("warn", textColor=OUTCOME_COLOURS.get("fail",
+                                                                             colors.red))
+        story.append(_p("Made on an EXPIRED sensor calibration: " + ident.calibration, warn))
 
     def footer(canvas: Canvas, doc: Any) -> None:
         canvas.saveState()

@@ -12,13 +12,21 @@ from valverig.api.deps import IdPath, IfMatchDep, OffsetQuery, SessionDep, Setti
 from valverig.api.routes.runs import run_public
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.common import Page, RetireRequest
-from valverig.api.schemas.jobs import JobCreate, JobPublic, JobUpdate
+from valverig.api.schemas.jobs import (
+    JobChecks,
+    JobCreate,
+    JobPublic,
+    JobUpdate,
+    SequencePreview,
+    SequencePreviewRequest,
+)
 from valverig.api.schemas.runs import RunCreate, RunPublic
 from valverig.api.security import CurrentPrincipal, require
 from valverig.criteria import Criteria
 from valverig.db import jobs as svc
 from valverig.db import runs as runs_svc
 from valverig.db.models import Job
+from valverig.physics.sizing import DEFAULT_SAFETY_FACTOR
 
 router = APIRouter(prefix="/jobs", tags=["jobs"], route_class=StrictJSONRoute)
 
@@ -30,6 +38,8 @@ def job_public(session: Session, row: Job) -> JobPublic:
             "id", "name", "description", "profile_id", "device_id", "strategy", "sequence",
             "criteria", "controller_overrides", "revision", "retired", "created_at",
             "updated_at")},
+        "safety_factor": row.safety_factor if row.safety_factor is not None
+        else DEFAULT_SAFETY_FACTOR,
         "sequence_duration_s": svc.sequence_duration_s(row.sequence,
                                                        svc.profile_run_deg(session, row)),
         "criteria_text": [str(c) for c in criteria.items()],
@@ -86,9 +96,40 @@ def queue_run(job_id: IdPath, session: SessionDep, settings: SettingsDep, respon
               principal: CurrentPrincipal, audit: AuditDep,
               body: RunCreate | None = None) -> RunPublic:
     """Queue a run with its snapshot (202). Without ``rig``: the only registered rig, else 422
-    naming the choices; 422 with the pressure needed when the rig cannot reach the profile."""
-    run = runs_svc.queue(session, job_id=job_id, rig_name=(body or RunCreate()).rig,
-                         control_rate_hz=settings.control_rate_hz, operator=principal.name)
-    audit.target("runs", run.id, job_id=job_id, rig=run.rig.name)
+    naming the choices; 422 with the pressure needed when the rig cannot reach the profile;
+    422 ``undersized_device`` / ``unstable_job`` when the sizing or stability check refuses
+    it, unless overridden (``override_sizing``/``override_stability`` with an
+    ``override_reason``; audited, and kept in the snapshot's ``checks``)."""
+    body = body or RunCreate()
+    run = runs_svc.queue(session, job_id=job_id, rig_name=body.rig,
+                         control_rate_hz=settings.control_rate_hz, operator=principal.name,
+                         override_sizing=body.override_sizing,
+                         override_stability=body.override_stability,
+                         override_reason=body.override_reason)
+    overridden = run.snapshot["checks"]["overridden"]
+    audit.target("runs", run.id, job_id=job_id, rig=run.rig.name,
+                 **({"overridden": overridden, "override_reason": body.override_reason}
+                    if overridden else {}))
     response.headers["Location"] = f"/api/v1/runs/{run.id}"
     return run_public(run)
+
+
+@router.get("/{job_id}/checks", response_model=JobChecks, dependencies=[require("viewer")])
+def job_checks(job_id: IdPath, session: SessionDep, settings: SettingsDep,
+               rig: str | None = None) -> JobChecks:
+    """Sizing, stability and calibration checks of a run of the job on ``rig`` (default: the
+    only registered rig), as queueing would make them; ``refused`` lists what would refuse
+    the run without an override."""
+    row = svc.get(session, job_id)
+    rig_row = runs_svc.pick_rig(session, rig)
+    return JobChecks.model_validate(runs_svc.job_checks(
+        session, job=row, rig=rig_row, control_rate_hz=settings.control_rate_hz))
+
+
+@router.post("/sequence-preview", response_model=SequencePreview,
+             dependencies=[require("viewer")])
+def sequence_preview(body: SequencePreviewRequest, session: SessionDep) -> SequencePreview:
+    """The sequence expanded for the profile's run: its segments and total duration, known
+    before any run (the job editor previews it)."""
+    return SequencePreview.model_validate(svc.preview(session, profile_id=body.profile_id,
+                                                      sequence=body.sequence))

@@ -35,7 +35,12 @@ def run_summary(row: Run) -> RunSummary:
 
 
 def run_public(row: Run) -> RunPublic:
-    return RunPublic.model_validate({**_summary_dict(row), "snapshot": row.snapshot})
+    snap = row.snapshot or {}
+    cal = snap.get("calibration") or {}
+    return RunPublic.model_validate({
+        **_summary_dict(row), "snapshot": row.snapshot,
+        "calibration_state": cal.get("state"), "calibration_expired": bool(cal.get("expired")),
+        "checks_overridden": (snap.get("checks") or {}).get("overridden") or []})
 
 
 def _plus_kept(v: object) -> object:

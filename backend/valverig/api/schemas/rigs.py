@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from datetime import date
 from typing import Any, Literal
 
 from pydantic import Field
@@ -25,6 +26,40 @@ class RigPut(StrictModel):
     )
 
 
+Sensor = Literal["torque_transducer", "angle_encoder", "pressure_transducer_cap",
+                 "pressure_transducer_annulus", "pressure_transducer_source"]
+
+
+class CalibrationCreate(StrictModel):
+    """One calibration certificate of one sensor of the rig."""
+
+    sensor: Sensor
+    certificate_id: str = Field(min_length=1, max_length=200)
+    calibrated_on: date = Field(description="date of the calibration (ISO 8601)")
+    due_on: date = Field(description="date the next calibration is due (ISO 8601)")
+    notes: str = Field("", max_length=2000)
+
+
+class CalibrationPublic(PublicModel):
+    id: int
+    sensor: str
+    certificate_id: str
+    calibrated_on: date
+    due_on: date
+    notes: str
+    created_by: str | None
+    status: Literal["valid", "due_soon", "expired"]
+
+
+class CalibrationState(PublicModel):
+    state: Literal["valid", "expired", "incomplete", "none"]
+    on: date
+    sensors: list[CalibrationPublic]
+    expired_sensors: list[str]
+    missing_sensors: list[str]
+    expired: bool
+
+
 class RigPublic(PublicModel):
     id: int
     name: str
@@ -35,6 +70,7 @@ class RigPublic(PublicModel):
     last_heartbeat_at: UtcDatetime | None
     parameters: dict[str, Any]
     pressure_limit_bar: float
+    calibration: CalibrationState
     revision: int
     created_at: UtcDatetime
     updated_at: UtcDatetime

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from .common import PublicModel, StrictModel, UtcDatetime
 
@@ -14,6 +14,21 @@ Verdict = Literal["pass", "marginal", "fail"]
 
 class RunCreate(StrictModel):
     rig: str | None = Field(None, description="rig name; default: the only registered rig")
+    override_sizing: bool = Field(
+        False, description="queue although the sizing check finds the device undersized "
+                           "(audited; needs override_reason)")
+    override_stability: bool = Field(
+        False, description="queue although the stability check predicts the job unstable "
+                           "(audited; needs override_reason)")
+    override_reason: str | None = Field(None, min_length=3, max_length=500,
+                                        description="why the check is overridden")
+
+    @model_validator(mode="after")
+    def _reason(self) -> RunCreate:
+        if (self.override_sizing or self.override_stability) and not self.override_reason:
+            raise ValueError("override_reason is required with override_sizing or "
+                             "override_stability")
+        return self
 
 
 class CriterionResultOut(PublicModel):
@@ -48,3 +63,10 @@ class RunSummary(PublicModel):
 
 class RunPublic(RunSummary):
     snapshot: dict[str, Any]
+    calibration_state: str | None = Field(
+        None, description="the rig's sensor calibration state when the run was queued: "
+                          "valid | expired | incomplete | none (null: queued before issue 7)")
+    calibration_expired: bool = Field(
+        False, description="the run was made on an expired sensor calibration")
+    checks_overridden: list[str] = Field(
+        default_factory=list, description="checks (sizing, stability) overridden at queueing")
