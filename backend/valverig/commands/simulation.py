@@ -31,7 +31,7 @@ def _progress() -> Progress:
 
 
 def run_cli_simulation(*, profile: str, strategy: str, cycles: int, seed: int,
-                       pressure_limit_bar: float):
+                       pressure_limit_bar: float, sequence: list | None = None):
     """Build the run the CLI asks for: the default simulated actuator sized to the profile's
     torque class (s_M = max torque / 5000 N·m, physics.md sec. 8.6), on a rig with the given
     pressure limit; warm the compiled loop up first so ``wall_s`` is the simulation only."""
@@ -52,7 +52,12 @@ def run_cli_simulation(*, profile: str, strategy: str, cycles: int, seed: int,
     except ValueError as err:
         raise PhysicsError("--pressure-limit-bar must be between 10 and 700 bar") from err
     s_m = prof.max_torque_nm / rig.nominal_torque_nm
-    seq = [Stroke()] if cycles == 1 else [Cycles(count=cycles)]
+    if sequence is not None:
+        from ..physics.sequence import parse_sequence
+
+        seq = parse_sequence(sequence)
+    else:
+        seq = [Stroke()] if cycles == 1 else [Cycles(count=cycles)]
     spec = RunSpec(strategy=strategy, profile=prof, rig=rig,
                    positioner=PositionerParameters().scaled(s_m), sequence=seq,
                    options=SimOptions(seed=seed))
@@ -72,6 +77,9 @@ def result_payload(result) -> dict:
         "simulated_s": result.simulated_s,
         "wall_s": result.wall_s,
         "metrics": {k: m[k] for k in keys},
+        # the test-type metrics (issue 7): steps, loops, strokes, endurance and their scalars
+        "test_metrics": result.test_metrics,
+        "duration_s": result.sequence.duration_s,
     }
 
 
@@ -85,16 +93,26 @@ def simulate_cmd(
     pressure_limit_bar: Annotated[float, typer.Option(help="the rig's pressure limit")] = 250.0,
     as_json: Annotated[bool, typer.Option("--json", help="print the result as JSON")] = False,
     plot: Annotated[Path | None, typer.Option(help="write a PNG of the run")] = None,
+    sequence: Annotated[Path | None, typer.Option(
+        help="a JSON file with a job's sequence (a list of steps: stroke, cycles, step, "
+             "step_series, ramp_loop, ...); replaces --cycles")] = None,
 ) -> None:
     """One offline simulated run of the full model and its metrics."""
     from ..reports.run_plot import plot_trace
 
     if strategy not in ("pressure_limitation", "flow_control"):
         raise fail(f"--strategy must be pressure_limitation or flow_control, got {strategy!r}")
+    steps = None
+    if sequence is not None:
+        try:
+            steps = json.loads(sequence.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as err:
+            raise fail(f"--sequence {sequence}: {err}") from None
     try:
         with err_console.status("simulating…", spinner="dots"):
             result = run_cli_simulation(profile=profile, strategy=strategy, cycles=cycles,
-                                        seed=seed, pressure_limit_bar=pressure_limit_bar)
+                                        seed=seed, pressure_limit_bar=pressure_limit_bar,
+                                        sequence=steps)
     except (PhysicsError, ValueError) as err:
         raise fail(str(err)) from None
     payload = result_payload(result)
@@ -112,6 +130,9 @@ def simulate_cmd(
     for k, v in m.items():
         t.add_row(k, json.dumps(v) if isinstance(v, list) else f"{v:.4g}"
                   if isinstance(v, float) else str(v))
+    for k, v in (payload["test_metrics"] or {}).items():
+        if v is not None and not isinstance(v, list | dict):
+            t.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
     t.add_row("simulated_s", f"{payload['simulated_s']:.3f}")
     t.add_row("wall_s", f"{payload['wall_s']:.3f}")
     out_console.print(t)

@@ -1,8 +1,9 @@
 // Test jobs: list, view (start a run on a chosen rig), create, edit with every field of the API.
 import { api, all, qs } from "../api.js";
-import { h, fmtDuration, table, dl } from "../dom.js";
+import { h, clear, fmtDuration, table, dl } from "../dom.js";
 import { navigate } from "../router.js";
 import { can, banner, field, input, textarea, select, showFieldErrors, clearFieldErrors, parseJsonField } from "../ui.js";
+import { templateButtons, sequencePreview, checksCard } from "../quality.js";
 
 const STRATEGIES = [["pressure_limitation", "B: pressure limitation"], ["flow_control", "A: flow control"]];
 const DEFAULT_SEQUENCE = [{ type: "stroke" }];
@@ -28,24 +29,50 @@ export async function jobPage(ctx) {
   if (!ctx.alive()) return;
   const rigSel = select("rig", rigs.map((r) => [r.name, `${r.name} (${r.status})`]), rigs.find((r) => r.status === "idle")?.name, { id: "run-rig" });
   const start = h("button", { id: "start-run", onclick: startRun }, "Start run");
+  const checksEl = h("div", { id: "checks-wrap" });
+  const override = h("div", { class: "card", id: "override", hidden: true },
+    h("p", { class: "error", id: "override-why" }),
+    h("label", {}, h("input", { type: "checkbox", id: "override-check" }), " override the refusing check(s): run anyway"),
+    h("input", { id: "override-reason", placeholder: "reason (audited)", style: "min-width:20em" }));
+  let refused = [];
+  async function loadChecks() {
+    clear(checksEl);
+    try {
+      const { checks, el } = await checksCard(job.id, rigSel.value);
+      if (!ctx.alive()) return;
+      checksEl.append(el);
+      refused = checks.refused;
+      override.hidden = !refused.length;
+      override.querySelector("#override-why").textContent = refused.length ? `Queueing is refused by the ${refused.join(" and ")} check: a technician may override it with a reason.` : "";
+    } catch (err) { checksEl.append(h("p", { class: "error" }, err.message)); }
+  }
+  rigSel.addEventListener("change", loadChecks);
   ctx.main.append(h("h1", {}, `Job: ${job.name}`), h("p", {}, job.description),
     can("technician") ? h("div", { class: "card actions", id: "start-card" }, h("label", { for: "run-rig" }, "Rig"), rigSel, start,
       h("a", { class: "button secondary", href: `/jobs/${job.id}/edit`, id: "edit-job" }, "Edit"),
       h("button", { class: "secondary", onclick: retire }, job.retired ? "Restore" : "Retire")) : null,
+    can("technician") ? override : null, checksEl,
     h("div", { class: "card" }, dl([
       ["profile", profile ? h("a", { href: `/profiles/${profile.id}` }, `${profile.name} v${profile.version}`) : String(job.profile_id)],
       ["device", device ? h("a", { href: `/devices/${device.id}` }, `${device.serial} (${device.model})`) : String(job.device_id)],
-      ["strategy", job.strategy], ["duration", fmtDuration(job.sequence_duration_s)], ["revision", String(job.revision)],
+      ["strategy", job.strategy], ["duration", fmtDuration(job.sequence_duration_s)], ["safety factor", String(job.safety_factor)], ["revision", String(job.revision)],
       ["criteria", h("ul", {}, job.criteria_text.map((t) => h("li", {}, t)))],
     ])),
     h("h2", {}, "Sequence"), h("pre", {}, JSON.stringify(job.sequence, null, 2)),
     h("h2", {}, "Controller overrides"), h("pre", {}, JSON.stringify(job.controller_overrides, null, 2)),
     h("p", {}, h("a", { href: `/archive${qs({ job: job.id })}` }, "Runs of this job")));
+  if (rigs.length) loadChecks();
 
   async function startRun() {
     start.disabled = true;
     try {
-      const run = await api(`/jobs/${job.id}/runs`, { method: "POST", body: { rig: rigSel.value } });
+      const body = { rig: rigSel.value };
+      if (refused.length && override.querySelector("#override-check").checked) {
+        body.override_sizing = refused.includes("sizing");
+        body.override_stability = refused.includes("stability");
+        body.override_reason = override.querySelector("#override-reason").value;
+      }
+      const run = await api(`/jobs/${job.id}/runs`, { method: "POST", body });
       navigate(`/runs/${run.id}`);
     } catch (err) { banner(err.message); start.disabled = false; }
   }
@@ -65,15 +92,25 @@ export async function jobFormPage(ctx) {
     field("Device", select("device_id", devices.map((d) => [d.id, `${d.serial} (${d.model})`]), job?.device_id)),
     field("Strategy", select("strategy", STRATEGIES, job?.strategy ?? "pressure_limitation")),
     field("Description", textarea("description", job?.description, { style: "min-height:50px" })),
-    field("Sequence (JSON list of steps)", textarea("sequence", JSON.stringify(job?.sequence ?? DEFAULT_SEQUENCE, null, 2)), "hold {duration_s}, ramp {target_deg, speed_deg_s}, stroke {speed_deg_s?, start_hold_s?, open_hold_s?}, cycles {count, dwell_s, steps?}"),
-    field("Criteria (JSON)", textarea("criteria", JSON.stringify(job?.criteria ?? DEFAULT_CRITERIA, null, 2)), "torque_rms_error_pct, torque_peak_error_pct, stroke_time_s, final_position_error_deg, overshoot_deg, peak_pressure_bar"),
+    field("Sequence (JSON list of steps)", textarea("sequence", JSON.stringify(job?.sequence ?? DEFAULT_SEQUENCE, null, 2)), "hold {duration_s}, ramp {target_deg, speed_deg_s}, stroke {speed_deg_s?, start_hold_s?, open_hold_s?}, cycles {count, dwell_s, steps?}, step {target_deg, settle_s}, step_series {positions_deg, step_sizes_pct, directions, settle_s}, ramp_loop {from_deg, to_deg, speed_deg_s}"),
+    h("div", { class: "wide", id: "sequence-tools" }),
+    field("Safety factor (sizing)", input("safety_factor", job?.safety_factor ?? 1.25, { type: "number", step: "0.05", min: "1", max: "5" }), "each of the six torque points × this ≤ the device's rated torque"),
+    field("Criteria (JSON)", textarea("criteria", JSON.stringify(job?.criteria ?? DEFAULT_CRITERIA, null, 2)), "torque_rms_error_pct, torque_peak_error_pct, stroke_time_s, final_position_error_deg, overshoot_deg, peak_pressure_bar; metrics: {name: {min?, max?, nominal?, tolerance?, marginal?}}"),
     field("Controller overrides (JSON)", textarea("controller_overrides", JSON.stringify(job?.controller_overrides ?? {}, null, 2), { style: "min-height:50px" }), "partial controller settings"),
     h("div", { class: "wide actions" }, h("button", { type: "submit", id: "job-save" }, job ? "Save" : "Create"), h("a", { href: job ? `/jobs/${job.id}` : "/jobs" }, "Cancel")));
+  const preview = sequencePreview();
+  const refresh = () => preview.update(Number(form.profile_id.value), form.sequence.value);
+  form.querySelector("#sequence-tools").append(templateButtons(form.sequence, refresh), preview.el);
+  form.sequence.addEventListener("input", refresh);
+  form.profile_id.addEventListener("change", refresh);
+  ctx.onCleanup(preview.destroy);
+  refresh();
   form.addEventListener("submit", async (e) => {
     e.preventDefault(); clearFieldErrors(form);
     try {
       const body = { name: form.name.value, description: form.description.value, profile_id: Number(form.profile_id.value), device_id: Number(form.device_id.value),
-        strategy: form.strategy.value, sequence: parseJsonField(form, "sequence"), criteria: parseJsonField(form, "criteria"), controller_overrides: parseJsonField(form, "controller_overrides") };
+        strategy: form.strategy.value, sequence: parseJsonField(form, "sequence"), criteria: parseJsonField(form, "criteria"), controller_overrides: parseJsonField(form, "controller_overrides"),
+        safety_factor: Number(form.safety_factor.value) };
       const j = job ? await api(`/jobs/${job.id}`, { method: "PUT", body, headers: { "If-Match": `"${job.revision}"` } }) : await api("/jobs", { method: "POST", body });
       navigate(`/jobs/${j.id}`);
     } catch (err) { if (err.status === 422) showFieldErrors(form, err); else banner(err.message); }

@@ -4,6 +4,7 @@ import { h, clear, badge, fmtTime } from "../dom.js";
 import { liveRun } from "../live.js";
 import { navigate } from "../router.js";
 import { can, banner, field, input, textarea, select, showFieldErrors, clearFieldErrors, parseJsonField } from "../ui.js";
+import { calibrationCard } from "../quality.js";
 
 export async function rigsPage(ctx) {
   const rigs = await all("/rigs");
@@ -20,6 +21,7 @@ export async function rigsPage(ctx) {
       h("div", { class: "muted" }, r.description),
       h("div", {}, `pressure limit ${r.pressure_limit_bar} bar · last heartbeat ${fmtTime(r.last_heartbeat_at)}`),
       r.current_run_id ? h("div", {}, "running ", h("a", { href: `/runs/${r.current_run_id}` }, `run ${r.current_run_id}`)) : h("div", { class: "muted" }, "no run"),
+      calibrationCard(r, { admin: can("admin"), onAdded: () => navigate("/", { replace: true }) }),
       can("admin") ? h("div", { class: "actions" }, h("a", { href: `/rigs/${encodeURIComponent(r.name)}/edit` }, "Edit")) : null));
     if (r.current_run_id && !running) running = r.current_run_id;
   }

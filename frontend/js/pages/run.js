@@ -6,6 +6,7 @@ import { timePlot, xyPlot, COLOURS } from "../plots.js";
 import { liveRun } from "../live.js";
 import { navigate } from "../router.js";
 import { banner } from "../ui.js";
+import { testTypePlots } from "../quality.js";
 
 const TERMINAL = new Set(["finished", "aborted", "cancelled"]);
 const MAX_POINTS = 4000;
@@ -50,6 +51,13 @@ export async function runPage(ctx) {
     h("details", { id: "snapshot" }, h("summary", {}, "profile, device, sequence, criteria, controller, rig"), h("pre", {}, JSON.stringify(snap, null, 2))));
   const plots = await tracePlots(ctx, id, plotsEl, reset);
   ctx.onCleanup(() => plots.forEach((u) => u.destroy()));
+  const tt = h("div", { id: "test-type-results" });
+  ctx.main.append(tt);
+  try {
+    const extra = await testTypePlots(id, { ...(run.metrics || {}), _span_deg: (snap.profile || {}).run_deg }, tt);
+    if (!ctx.alive()) { extra.forEach((u) => u.destroy()); return; }
+    ctx.onCleanup(() => extra.forEach((u) => u.destroy()));
+  } catch (err) { tt.append(h("p", { class: "error" }, err.message)); }
 }
 
 function identity(run, snap) {
@@ -62,6 +70,9 @@ function identity(run, snap) {
     ["queued", fmtTime(run.queued_at)], ["started", fmtTime(run.started_at)], ["ended", fmtTime(run.finished_at)],
     ["expected duration", fmtDuration(run.expected_duration_s)],
     ["software", `valverig ${run.software_version}${snap.dbc_version ? `, DBC ${snap.dbc_version}` : ""}`],
+    ["calibration", h("span", { id: "run-calibration", class: run.calibration_expired ? "error" : "" }, run.calibration_state
+      ? `${run.calibration_state}${run.calibration_expired ? " — made on an EXPIRED calibration: " + ((snap.calibration || {}).expired_sensors || []).join(", ") : ""}` : "not recorded")],
+    ...(run.checks_overridden && run.checks_overridden.length ? [["checks overridden", h("span", { class: "error", id: "run-overridden" }, `${run.checks_overridden.join(", ")}: ${(snap.checks || {}).override_reason || ""}`)]] : []),
   ]));
 }
 
@@ -75,7 +86,7 @@ async function loadHashes(id, el) {
 function results(run) {
   const m = run.metrics || {};
   const metrics = Object.keys(m).length
-    ? table(["metric", "value"], Object.entries(m).map(([k, v]) => h("tr", {}, h("td", {}, k), h("td", { class: "num" }, Array.isArray(v) ? v.map((x) => fmtNum(x)).join(", ") : fmtNum(v)))), { id: "metrics" })
+    ? table(["metric", "value"], Object.entries(m).filter(([, v]) => v !== null && !(typeof v === "object" && !Array.isArray(v)) && !(Array.isArray(v) && v.some((x) => x && typeof x === "object"))).map(([k, v]) => h("tr", {}, h("td", {}, k), h("td", { class: "num" }, Array.isArray(v) ? v.map((x) => fmtNum(x)).join(", ") : fmtNum(v)))), { id: "metrics" })
     : h("p", { class: "muted" }, "No metrics (the run did not finish).");
   const cr = run.criteria_results || [];
   const limit = (l) => (l && typeof l === "object" ? Object.entries(l).filter(([, v]) => v !== null).map(([k, v]) => `${k} ${v}`).join(", ") : String(l ?? ""));
