@@ -52,7 +52,8 @@ export function sequencePreview() {
         plot = timePlot(plotEl, { series: [{ label: "setpoint [deg]", stroke: COLOURS.setpoint }], yLabel: "deg", height: 180, data: [xs, ys] });
       } catch (err) {
         if (mine !== token) return;
-        show(h("span", { class: "error", id: "preview-error" }, err.message));
+        const where = (err.detail || []).map((d) => `${(d.loc || []).filter((x) => x !== "body").join(".")}: ${d.msg}`);
+        show(h("span", { class: "error", id: "preview-error" }, where.length ? where.join("; ") : err.message));
       }
     }, 250);
   }

@@ -41,12 +41,23 @@ class Served:
 
 @pytest.fixture(scope="session")
 def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
+    yield from _serve(tmp_path_factory, "realtime")
+
+
+@pytest.fixture(scope="session")
+def served_lockstep(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
+    """The same service with its simulated worker in lockstep: long test-type runs finish as
+    fast as the CPU allows and cannot go stale on a loaded machine."""
+    yield from _serve(tmp_path_factory, "lockstep")
+
+
+def _serve(tmp_path_factory: pytest.TempPathFactory, pacing: str) -> Iterator[Served]:
     if not (REPO / "frontend" / "node_modules" / "uplot" / "dist").is_dir():
         _unavailable("uPlot is not installed in frontend/node_modules (run `make install`)")
     tmp = tmp_path_factory.mktemp("served")
     port = _free_port()
     env = {**os.environ, "VALVERIG_DATABASE_URL": f"sqlite:///{tmp / 'v.db'}",
-           "VALVERIG_ADMIN_PASSWORD": ADMIN_PASSWORD, "VALVERIG_SIM_PACING": "realtime"}
+           "VALVERIG_ADMIN_PASSWORD": ADMIN_PASSWORD, "VALVERIG_SIM_PACING": pacing}
     log = tmp / "serve.log"
     with log.open("wb") as out:
         proc = subprocess.Popen([sys.executable, "-m", "valverig.cli", "serve", "--port",

@@ -2,7 +2,8 @@
 job editor's test-type templates with the expanded sequence and its duration previewed; the
 sizing and stability checks on the job page (an undersized device refused, then overridden
 with a reason); calibrations and their due dates on the rig page (added through the form);
-step-response, hysteresis-loop and endurance-trend results on the run page; the calibration
+step-response, hysteresis-loop and endurance-trend results on the run page (the service's
+simulated worker in lockstep); the calibration
 state on the run page and in the PDF report. Any console error, page error, dialog or
 undeclared HTTP error fails the test."""
 
@@ -72,7 +73,8 @@ def _wait_finished(api, run_id: int, timeout_s: float = 150.0) -> dict:
         time.sleep(0.5)
 
 
-def test_test_types_checks_and_calibrations_in_the_browser(served, page, watch):
+def test_test_types_checks_and_calibrations_in_the_browser(served_lockstep, page, watch):
+    served = served_lockstep
     base, api = served.base, served.api
     profile, device = _ids(api)
     sign_in(page, base, "admin", ADMIN_PASSWORD)
@@ -90,7 +92,7 @@ def test_test_types_checks_and_calibrations_in_the_browser(served, page, watch):
                                              "to_deg": 70, "speed_deg_s": 0.5,
                                              "hold_s": 2}]}).json()
     assert f"{expected['duration_s']:.6g} s" in page.inner_text("#preview-duration")
-    assert "loop" in page.inner_text("#preview-segments")
+    assert "loop" in page.text_content("#preview-segments")
     shot(page, "job-editor-preview")
     watch.expect(422, "/api/v1/jobs/sequence-preview")
     page.fill("[name=sequence]", '[{"type": "ramp_loop", "from_deg": 50, "to_deg": 120}]')
