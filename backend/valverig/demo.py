@@ -32,9 +32,11 @@ DEMO_STEP_SEQUENCE = [{"type": "step_series", "positions_deg": [22.5, 45.0, 67.5
 DEMO_LOOP_SEQUENCE = [{"type": "ramp_loop", "from_deg": 20.0, "to_deg": 70.0,
                        "speed_deg_s": 0.5, "hold_s": 2.0}]
 DEMO_ENDURANCE_SEQUENCE = [{"type": "cycles", "count": 20, "dwell_s": 1.5}]
+# timing only: the stick/slip actuator cannot resolve the 0.5-1 % steps (its friction jump
+# is of the order of a degree, physics.md sec. 8.3), which the per-step table shows
 DEMO_STEP_CRITERIA = Criteria.model_validate({"metrics": {
     "step_t86_max_s": {"max": 3.0, "marginal": 0.5},
-    "step_overshoot_max_pct": {"max": 50.0},
+    "step_dead_time_max_s": {"max": 1.0, "marginal": 0.25},
 }})
 DEMO_LOOP_CRITERIA = Criteria.model_validate({"metrics": {
     "dead_band_hysteresis_pct": {"max": 5.0, "marginal": 1.0},

@@ -97,7 +97,7 @@ export async function testTypePlots(runId, metrics, el) {
     const shown = steps.slice(0, 8);
     const data = [null];
     for (const s of shown) {
-      const settle = 6;
+      const settle = Number.isFinite(s.window_s) ? s.window_s : 5;
       const tr = await api(`/runs/${runId}/trace?channels=angle_deg&t0_s=${s.t_step_s}&t1_s=${s.t_step_s + settle}&max_points=600`);
       const t = tr.channels.time_s; const a = tr.channels.angle_deg;
       const r = (s.realised_step_pct / 100) || 1;

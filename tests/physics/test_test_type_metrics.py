@@ -115,3 +115,33 @@ def test_generic_metric_limits_min_max_nominal_and_marginal():
         Criteria.model_validate({"metrics": {"nonsense": {"max": 1}}})
     with pytest.raises(ValueError, match="min"):
         Criteria.model_validate({"metrics": {"torque_margin_min": {"min": 3, "max": 2}}})
+
+
+def test_trace_metrics_of_a_simulated_step_series_are_json_safe_and_complete():
+    import json
+
+    from valverig.physics import RunSpec, simulate
+
+    seq = parse_sequence([{"type": "step_series", "positions_deg": [45.0],
+                           "step_sizes_pct": [5.0], "directions": ["up"], "settle_s": 2.0,
+                           "reversal_s": 1.5}])
+    res = simulate(RunSpec(sequence=seq))
+    tm = res.test_metrics
+    json.dumps(tm, allow_nan=False)
+    assert len(tm["steps"]) == 2 and tm["strokes"] == [] and tm["loops"] == []
+    up = tm["steps"][0]
+    assert up["commanded_step_pct"] == pytest.approx(5.0)
+    assert 0.5 < up["travel_gain"] < 1.5 and up["t63_s"] < up["t86_s"]
+    assert up["window_s"] == pytest.approx(2.0, abs=0.01)
+    assert res.trace is not None and np.all(np.isfinite(res.trace["available_torque_nm"]))
+
+
+def test_available_torque_and_margin_of_a_nominal_stroke():
+    from valverig.physics import RunSpec, simulate
+
+    tm = simulate(RunSpec()).test_metrics
+    assert [s["direction"] for s in tm["strokes"]] == ["open", "close"]
+    # physics.md sec. 9: 9.7 kN·m at breakaway against 5 kN·m, spring ≥ 7.5 kN·m at the ends
+    assert 1.2 < tm["torque_margin_min"] < 3.0
+    assert tm["stroke_time_max_s"] == pytest.approx(11.0, abs=1.5)
+    assert tm["break_away_delay_max_s"] < 2.0

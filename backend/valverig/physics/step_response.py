@@ -45,6 +45,7 @@ class StepMetrics:
     settling_time_s: float | None
     time_constant_s: float | None
     fitted_dead_time_s: float | None
+    window_s: float = math.nan  # length of the measured window (the settling hold)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -85,8 +86,9 @@ def step_metrics(t_s: np.ndarray, x_deg: np.ndarray, *, t_step_s: float, setpoin
     tt = t[sel] - t_step_s
     xx = x[sel]
     cmd = commanded_deg - setpoint_from_deg
+    window = float(tt[-1]) if len(tt) else 0.0
     none = StepMetrics(t_step_s, setpoint_from_deg, commanded_deg, 100.0 * cmd / span_deg,
-                       math.nan, None, None, None, None, None, None, None, None)
+                       math.nan, None, None, None, None, None, None, None, None, window)
     if len(xx) < 4 or not np.all(np.isfinite(xx)):
         return none
     x0 = float(xx[0])
@@ -100,7 +102,8 @@ def step_metrics(t_s: np.ndarray, x_deg: np.ndarray, *, t_step_s: float, setpoin
     moved = abs(r) > threshold
     if not moved:
         return StepMetrics(t_step_s, setpoint_from_deg, commanded_deg, 100.0 * cmd / span_deg,
-                           100.0 * r / span_deg, gain, None, None, None, None, None, None, None)
+                           100.0 * r / span_deg, gain, None, None, None, None, None, None, None,
+                           window)
     frac = dx / r
     t63 = _first_time(tt, frac >= 0.632)
     t86 = _first_time(tt, frac >= 0.865)
@@ -113,7 +116,7 @@ def step_metrics(t_s: np.ndarray, x_deg: np.ndarray, *, t_step_s: float, setpoin
     return StepMetrics(
         t_step_s, setpoint_from_deg, commanded_deg, 100.0 * cmd / span_deg,
         100.0 * r / span_deg, gain, td, t63, t86, over, settle,
-        None if fit is None else fit[0], None if fit is None else fit[1])
+        None if fit is None else fit[0], None if fit is None else fit[1], window)
 
 
 def noise_band_deg(x_deg: np.ndarray) -> float:

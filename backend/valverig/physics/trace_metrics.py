@@ -125,7 +125,21 @@ def trace_metrics(trace: Mapping[str, np.ndarray], seq: ExpandedSequence) -> dic
     out["endurance"] = _endurance(strokes)
     for k in ("cycles_completed", "stroke_time_drift_s", "torque_margin_drift"):
         out[k] = out["endurance"].get(k) if out["endurance"] else None
-    return out
+    return _json_safe(out)
+
+
+def _json_safe(v):
+    """NaN and infinities become None (JSON has no such numbers; a metric not measured is
+    null)."""
+    if isinstance(v, dict):
+        return {k: _json_safe(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_json_safe(x) for x in v]
+    if isinstance(v, float | np.floating):
+        return float(v) if math.isfinite(v) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
 
 
 def _stroke(t, x, mref, meas, avail, seq: ExpandedSequence, i: int, t_end: float) -> dict:

@@ -86,7 +86,7 @@ async function loadHashes(id, el) {
 function results(run) {
   const m = run.metrics || {};
   const metrics = Object.keys(m).length
-    ? table(["metric", "value"], Object.entries(m).filter(([, v]) => v !== null && !(typeof v === "object" && !Array.isArray(v)) && !(Array.isArray(v) && v.some((x) => x && typeof x === "object"))).map(([k, v]) => h("tr", {}, h("td", {}, k), h("td", { class: "num" }, Array.isArray(v) ? v.map((x) => fmtNum(x)).join(", ") : fmtNum(v)))), { id: "metrics" })
+    ? table(["metric", "value"], Object.entries(m).filter(([, v]) => v !== null && !(Array.isArray(v) && !v.length) && !(typeof v === "object" && !Array.isArray(v)) && !(Array.isArray(v) && v.some((x) => x && typeof x === "object"))).map(([k, v]) => h("tr", {}, h("td", {}, k), h("td", { class: "num" }, Array.isArray(v) ? v.map((x) => fmtNum(x)).join(", ") : fmtNum(v)))), { id: "metrics" })
     : h("p", { class: "muted" }, "No metrics (the run did not finish).");
   const cr = run.criteria_results || [];
   const limit = (l) => (l && typeof l === "object" ? Object.entries(l).filter(([, v]) => v !== null).map(([k, v]) => `${k} ${v}`).join(", ") : String(l ?? ""));
