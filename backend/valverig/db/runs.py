@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
@@ -73,11 +74,20 @@ def job_checks(session: Session, *, job: Job, rig: Rig, control_rate_hz: float) 
         moving = (seq.kind == RAMP) & (seq.t1_s > seq.t0_s)
         speeds = np.abs(seq.phi1_deg - seq.phi0_deg)[moving] / (seq.t1_s - seq.t0_s)[moving]
         speed = float(speeds.max()) if len(speeds) else NOMINAL_SPEED_DEG_S
-        stability = stability_check(
-            strategy=job.strategy, profile=profile, rig=rig_params,
-            positioner=PositionerParameters.model_validate(device.simulation),
-            controller=controller, speed_deg_s=speed).to_dict()
-        stability.pop("points", None)
+        try:
+            stability = stability_check(
+                strategy=job.strategy, profile=profile, rig=rig_params,
+                positioner=PositionerParameters.model_validate(device.simulation),
+                controller=controller, speed_deg_s=speed).to_dict()
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError) as err:
+            # parameters outside what the linear model can take: say so, never a 500
+            stability = {"verdict": "not_checked",
+                         "reason": f"the linear model failed for these parameters: {err}"}
+        else:
+            stability.pop("points", None)
+            for k in ("vector_margin", "tightest_hz", "small_gain_ratio"):
+                if not math.isfinite(stability[k]):
+                    stability[k] = None
         stability["speed_deg_s"] = speed
     refused = []
     if not sizing["ok"]:
@@ -167,7 +177,7 @@ def queue(session: Session, *, job_id: int, rig_name: str | None, control_rate_h
         where = stab["where"]
         raise InvalidError(
             [Issue(("stability",), "the job is predicted unstable: rig and positioner coupled "
-                   f"lose stability near {stab['tightest_hz']:.1f} Hz ({where['direction']} "
+                   f"lose stability near {stab['tightest_hz'] or 0:.1f} Hz ({where['direction']} "
                    f"run at {where['opening_deg']:.0f} deg, {where['pressure_bar']:.0f} bar); "
                    "queue with override_stability and override_reason to run anyway")],
             type="unstable_job", ctx={"stability": stab})
