@@ -24,6 +24,8 @@ def test_simulate_json_has_the_documented_keys(tmp_path):
         "stable"}
     assert out["metrics"]["stable"] is True
     assert out["metrics"]["torque_rms_error_pct"] < 3.0
+    # issue 7: the test-type metrics of the one shared module, per stroke and as scalars
+    assert len(out["metrics"]["strokes"]) == 2 and out["metrics"]["torque_margin_min"] > 1.2
     assert abs(out["simulated_s"] - 24.97) < 0.01
     assert 0 < out["wall_s"] < out["simulated_s"]
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -88,3 +88,34 @@ def test_known_dead_band_and_lag_are_recovered_through_the_api(client, db):
     dead_band = loop["dead_band_hysteresis_pct"] - lag_pct - windup_pct
     assert dead_band == pytest.approx(DEAD_BAND_PCT, rel=0.10)
     assert loop["dynamic_error_band_pct"] >= loop["dead_band_hysteresis_pct"] * 0.9
+
+
+def test_lockstep_worker_and_offline_simulation_give_the_same_test_metrics(client, db):
+    """One metrics module for both: a short step series and a ramp loop through the API in
+    lockstep give exactly the metrics of ``simulate`` on the run's snapshot."""
+    from valverig.bus.simnode import node_spec
+    from valverig.physics import simulate
+
+    job = client.post("/api/v1/jobs", json={
+        "name": "same metrics", "profile_id": 1, "device_id": 1,
+        "strategy": "pressure_limitation", "criteria": {},
+        "sequence": [{"type": "step_series", "positions_deg": [45.0], "step_sizes_pct": [5.0],
+                      "directions": ["up"], "settle_s": 2.0, "reversal_s": 1.5},
+                     {"type": "ramp_loop", "from_deg": 40.0, "to_deg": 50.0,
+                      "speed_deg_s": 4.0, "hold_s": 1.5}]}).json()
+    assert client.get(f"/api/v1/jobs/{job['id']}/checks").json()["refused"] == []
+    r = client.post(f"/api/v1/jobs/{job['id']}/runs", json={})
+    assert r.status_code == 202, r.text
+    run_id = r.json()["id"]
+    w = Worker(WorkerOptions(rig="sim-1", database_url=db.url, pacing="lockstep", max_runs=1,
+                             lease_s=120.0))
+    w.open()
+    w.serve_forever()
+    run = client.get(f"/api/v1/runs/{run_id}").json()
+    assert run["status"] == "finished", run.get("abort_reason")
+    offline = simulate(node_spec(run["snapshot"]))
+    tm = offline.test_metrics
+    assert run["metrics"]["steps"] == tm["steps"]
+    assert run["metrics"]["loops"] == tm["loops"]
+    assert len(tm["steps"]) == 2 and len(tm["loops"]) == 1
+    assert run["expected_duration_s"] == pytest.approx(offline.sequence.duration_s)

@@ -76,10 +76,8 @@ def result_payload(result) -> dict:
         "profile": result.spec.profile.name,
         "simulated_s": result.simulated_s,
         "wall_s": result.wall_s,
-        "metrics": {k: m[k] for k in keys},
-        # the test-type metrics (issue 7): steps, loops, strokes, endurance and their scalars
-        "test_metrics": result.test_metrics,
-        "duration_s": result.sequence.duration_s,
+        # with the test-type metrics (issue 7): steps, loops, strokes, endurance, scalars
+        "metrics": {**{k: m[k] for k in keys}, **(result.test_metrics or {})},
     }
 
 
@@ -128,11 +126,11 @@ def simulate_cmd(
     m = payload["metrics"]
     t = Table(title=f"{payload['profile']} · {payload['strategy']}", show_header=False)
     for k, v in m.items():
+        if v is None or isinstance(v, dict) or (isinstance(v, list) and (
+                not v or isinstance(v[0], dict))):
+            continue  # the per-step/loop/stroke details: see --json
         t.add_row(k, json.dumps(v) if isinstance(v, list) else f"{v:.4g}"
                   if isinstance(v, float) else str(v))
-    for k, v in (payload["test_metrics"] or {}).items():
-        if v is not None and not isinstance(v, list | dict):
-            t.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
     t.add_row("simulated_s", f"{payload['simulated_s']:.3f}")
     t.add_row("wall_s", f"{payload['wall_s']:.3f}")
     out_console.print(t)

@@ -65,7 +65,16 @@ def job_checks(session: Session, *, job: Job, rig: Rig, control_rate_hz: float) 
                           safety_factor=sf).to_dict()
     rig_params = rigs_svc.parameters_of(rig)
     controller = ControllerSettings(**{"rate_hz": control_rate_hz, **job.controller_overrides})
-    if device.simulation is None:
+    # the positioner model: the device's simulation parameters; on a simulated rig without
+    # them, the default actuator scaled to the profile (what the simulated node runs)
+    if device.simulation:
+        positioner: PositionerParameters | None = PositionerParameters.model_validate(
+            device.simulation)
+    elif rig.simulated:
+        positioner = PositionerParameters().scaled(profile.max_torque_nm / 5000.0)
+    else:
+        positioner = None
+    if positioner is None:
         stability: dict[str, Any] = {
             "verdict": "not_checked",
             "reason": "the device has no simulation parameters: no model of its positioner"}
@@ -77,8 +86,7 @@ def job_checks(session: Session, *, job: Job, rig: Rig, control_rate_hz: float) 
         try:
             stability = stability_check(
                 strategy=job.strategy, profile=profile, rig=rig_params,
-                positioner=PositionerParameters.model_validate(device.simulation),
-                controller=controller, speed_deg_s=speed).to_dict()
+                positioner=positioner, controller=controller, speed_deg_s=speed).to_dict()
         except (ArithmeticError, ValueError, np.linalg.LinAlgError) as err:
             # parameters outside what the linear model can take: say so, never a 500
             stability = {"verdict": "not_checked",

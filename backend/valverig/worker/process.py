@@ -220,7 +220,9 @@ class Worker:
             claimed.run_id, spec, _Patient(self.store), criteria=snap.get("criteria"),
             device_max_torque_nm=(snap.get("device") or {}).get("max_allowable_torque_nm"),
             device_rated_torque_nm=(snap.get("device") or {}).get("rated_torque_nm"),
-            device_simulated=bool((snap.get("device") or {}).get("simulation")))
+            # the simulated node runs a positioner model even without device parameters
+            device_simulated=self.node is not None
+            or bool((snap.get("device") or {}).get("simulation")))
         never = threading.Event()
         with_database(lambda: self.store.renew(claimed.run_id), "renew", stop=never)
         with_database(lambda: self.store.finish(
