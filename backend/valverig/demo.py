@@ -43,8 +43,9 @@ DEMO_LOOP_CRITERIA = Criteria.model_validate({"metrics": {
     "dynamic_error_band_pct": {"max": 8.0},
 }})
 DEMO_ENDURANCE_CRITERIA = Criteria.model_validate({
-    "stroke_time_s": {"min": 8.0, "max": 14.0},
+    # scalar limits, not the per-stroke window (40 rows would not fit the one-page report)
     "metrics": {
+        "stroke_time_max_s": {"min": 8.0, "max": 14.0},
         "cycles_completed": {"min": 20},
         "torque_margin_min": {"min": 1.25, "marginal": 0.25},
         "stroke_time_drift_s": {"nominal": 0.0, "tolerance": 1.0, "marginal": 0.25},
