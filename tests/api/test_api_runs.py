@@ -43,9 +43,13 @@ def test_table1_max_is_refused_on_sim1_with_the_pressure_needed(client):
     assert d["ctx"]["pressure_needed_bar"] == pytest.approx(305.6, abs=0.1)
     assert "305.6 bar" in d["msg"]
     assert client.get(RUNS).json()["total"] == 0
-    # a 400-bar rig reaches it
+    # a 400-bar rig reaches it; the 7000-N·m demo device is undersized for 10 kN·m (issue 7:
+    # the sizing check), so the run is queued with an override
     client.put("/api/v1/rigs/rig-400", json={"parameters": {"pressure_limit_bar": 400}})
     r = client.post(f"{J}/{job['id']}/runs", json={"rig": "rig-400"})
+    assert r.status_code == 422 and r.json()["detail"][0]["type"] == "undersized_device"
+    r = client.post(f"{J}/{job['id']}/runs", json={"rig": "rig-400", "override_sizing": True,
+                                                    "override_reason": "reach test"})
     assert r.status_code == 202
     assert r.json()["snapshot"]["pressure_needed_bar"] == pytest.approx(305.6, abs=0.1)
 
@@ -169,9 +173,10 @@ def test_cancel_queued_and_running(client, db):
 
 
 def test_retired_job_cannot_be_queued(client):
+    before = client.get(J).json()["total"]
     job = client.get(J).json()["items"][0]
     client.post(f"{J}/{job['id']}/retire")
-    assert client.get(J).json()["total"] == 0
+    assert client.get(J).json()["total"] == before - 1
     r = client.post(f"{J}/{job['id']}/runs")
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["path", "job_id"]
 

@@ -416,12 +416,16 @@ def plant_advance(x, d, p, u, n_steps, scratch) -> None:
         # Near zero speed the Stribeck slope makes a slipping shaft locally unstable at
         # ~1e5 1/s (break-away, sec. 8.3): resolve that transient with finer RK4 steps so the
         # result does not depend on h; elsewhere one step of h.
+        # (a side without static friction has no Stribeck break-away: no fine steps)
         n_fine = 1
         if not smooth:
             slow = W_FINE * p.w_st
-            if d[D_STUCK_R] < 0.5 and abs(x[X_WR]) < slow:
+            fric_r = p.mu_s_r > 0.0 or p.seal_s > 0.0 or (
+                rigid_c and (p.mu_s_y > 0.0 or p.sealpn_s > 0.0))
+            fric_p = p.mu_s_y > 0.0 or p.sealpn_s > 0.0
+            if fric_r and d[D_STUCK_R] < 0.5 and abs(x[X_WR]) < slow:
                 n_fine = N_FINE
-            if not rigid_c and d[D_STUCK_P] < 0.5 and abs(x[X_WP]) < slow:
+            if fric_p and not rigid_c and d[D_STUCK_P] < 0.5 and abs(x[X_WP]) < slow:
                 n_fine = N_FINE
         hf = h / n_fine
         for _f in range(n_fine):

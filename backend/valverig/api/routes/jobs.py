@@ -127,9 +127,10 @@ def job_checks(job_id: IdPath, session: SessionDep, settings: SettingsDep,
 
 
 @router.post("/sequence-preview", response_model=SequencePreview,
-             dependencies=[require("viewer")])
+             dependencies=[require("technician")])
 def sequence_preview(body: SequencePreviewRequest, session: SessionDep) -> SequencePreview:
     """The sequence expanded for the profile's run: its segments and total duration, known
-    before any run (the job editor previews it)."""
+    before any run (the job editor previews it; technicians, who edit jobs). Stores
+    nothing."""
     return SequencePreview.model_validate(svc.preview(session, profile_id=body.profile_id,
                                                       sequence=body.sequence))
