@@ -6,24 +6,29 @@ angle perturbation δθ (rigid coupling, θ ≡ α) sees two dynamic stiffnesses
 positioner (sec. 6, linearised about the quasi-static air pressure p, y, dy/dθ = a/cos^2 θ,
 V = V_d + A_pn y):
 
-    Kpos(s) = J s^2 + b s + K_s + K_air + K_u (Kp s + Ki) / (s^2 (T_v s + 1))
+    Kpos(s) = J s^2 + b s + K_s + K_air s/(s + a_p)
+              + K_u (Kp s + Ki) / (s (s + a_p) (T_v s + 1))
     K_air = n p_abs A_pn^2 (dy/dθ)^2 / V           (air spring, sec. 4.7 (d))
     K_s   = k_s (dy/dθ)^2 - F_pin · 2 a tanθ / cos^2 θ   (spring and yoke geometry)
-    K_u   = A_pn (dy/dθ) n R T0 G_u / V            (valve opening → torque rate)
+    K_u   = A_pn (dy/dθ) n R T0 G_u / V            (valve opening → torque rate, sec. 6.3)
     G_u   = C_max ρ0 (p_sup φ(p/p_sup) + p φ(p_atm/p)) / 2   (mean of fill and vent, ISO 6358)
+    a_p   = n R T0 u_op C_max |∂(p_up φ)/∂p| / V   (the valve's flow-pressure coefficient at
+            the opening u_op that moves the piston at the stroke speed: the chamber's pole)
 
 rig, torque loop closed (its controller sees M through the filter F(s), ZOH and one period
 of delay Hd(s)):
 
     B:  Krig(s) = [τ^2 A^2 s D(s) + τ A k ωn^2 Hd(s) dPstat/dα] / Δ(s) / (1 + L_B(s))
         (eq. (8): Krig_rot plus the feed-forward of eq. (4) along the profile; L_B of sec. 4.1)
-    A:  Krig(s) = [τ^2 K_x (1 - V(s) H_v(s)) + τ A_eff ... dMref/dα] / (1 + L_A(s))
-        (sec. 3.2: the Kv feed-forward cancels -K_x ẋ only as far as the valve V(s) and the
-        velocity estimate H_v(s) (50 Hz low-pass, ZOH, delay) follow)
+    A:  Krig(s) = [τ^2 K_x (1 - V(s) H_v(s)) + L_A(s) dMref/dα] / (1 + L_A(s))
+        (sec. 3.1-3.2: the Kv feed-forward cancels -K_x ẋ only as far as the valve V(s) and
+        the velocity estimate H_v(s) (50 Hz low-pass, ZOH, delay) follow; K_x from
+        :func:`valverig.physics.linear.strategy_a_gains` at the steady chamber pressures)
 
 The closed loop is 1 + Krig/Kpos = 0. With P the right-half-plane zeros of Kpos (the
-positioner unstable on its own), the Nyquist criterion gives the number of unstable
-closed-loop poles Z = N + P from the winding N of 1 + L_int(jω), L_int = Krig/Kpos.
+positioner unstable on its own, from the roots of its polynomial) and N the counter-clockwise
+encirclements of -1 by L_int(jω) = Krig/Kpos (ω from -∞ to ∞), the Nyquist criterion gives
+the closed loop's unstable poles Z = P - N.
 The shaft damping b is the seals' viscous term plus the describing-function damping of the
 kinetic seal friction for an oscillation whose velocity amplitude is the stroke speed,
 c_eq = 4 T_k/(π ω) (sec. 8.3): the linear model has no other way to see that Coulomb friction
@@ -37,9 +42,11 @@ divergence): that is reported as ``positioner_hunts`` and makes the verdict at m
 ``stable``: Z = P = 0 at every point and the vector margin min_ω |1 + L_int| ≥ 0.3;
 ``marginal``: a smaller vector margin, the positioner hunting, or Z > P at isolated points
 (at most a quarter of them: the operating point sits on the boundary, e.g. strategy A at
-mid-travel); ``unstable``: Z > P over more than a quarter of the stroke. The margin reported is the
-smallest vector margin (at the worst point) and the frequency where it is tightest. The small-gain
-ratio of sec. 5 (max |Krig_rot|/|K_pos|, only sufficient) is reported beside it.
+mid-travel); ``unstable``: Z > P over more than a quarter of the stroke. The margin
+reported is the smallest vector margin (at the worst point) and the frequency where it is
+tightest. The small-gain ratio of sec. 5 (max |Krig_rot|/|K_pos|, only sufficient) is
+reported beside it. Limits: rigid coupling and joints, one operating point at a time
+(frozen coefficients), the positioner's 1 kHz sampling and dead band ignored.
 """
 
 from __future__ import annotations
