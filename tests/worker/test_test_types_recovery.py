@@ -81,7 +81,7 @@ def test_known_dead_band_and_lag_are_recovered_through_the_api(client, db):
     for s in downs:  # after a reversal the dead band eats part of the step
         assert s["travel_gain"] < 1.0
     loop = _run(client, db, profile, device, [{
-        "type": "ramp_loop", "from_deg": 44.0, "to_deg": 48.0, "speed_deg_s": SPEED}])
+        "type": "ramp_loop", "from_deg": 45.0, "to_deg": 47.0, "speed_deg_s": SPEED}])
     assert len(loop["loops"]) == 1
     lag_pct = 2 * SPEED * LAG_S / 90.0 * 100.0
     windup_pct = 2 * TORQUE_NM / K_C * 180.0 / 3.141592653589793 / 90.0 * 100.0
