@@ -35,7 +35,8 @@ def lockstep(tmp: str) -> dict:
     url, sm = _db(os.path.join(tmp, "lockstep.db"))
     with transaction(sm) as s:
         run_id = runs_svc.queue(s, job_id=1, rig_name="sim-1", control_rate_hz=500.0).id
-    w = Worker(WorkerOptions(rig="sim-1", database_url=url, pacing="lockstep", max_runs=1))
+    w = Worker(WorkerOptions(rig="sim-1", database_url=url, pacing="lockstep", max_runs=1,
+                             cpu="auto"))
     w.open()
     t0 = time.perf_counter()
     w.serve_forever()
@@ -58,7 +59,8 @@ def realtime(tmp: str, seconds: float) -> list[dict]:
         job.controller_overrides = {"rate_hz": 1000.0}
     with transaction(sm) as s:
         run_id = runs_svc.queue(s, job_id=1, rig_name="sim-1", control_rate_hz=1000.0).id
-    w = Worker(WorkerOptions(rig="sim-1", database_url=url, pacing="realtime", max_runs=1))
+    w = Worker(WorkerOptions(rig="sim-1", database_url=url, pacing="realtime", max_runs=1,
+                             cpu="auto"))
     w.open()
     w.serve_forever()
     with sm() as s:
@@ -150,7 +152,8 @@ def sse_latency(tmp: str, seconds: float = 15.0) -> dict:
 
     lt = threading.Thread(target=listen, daemon=True)
     lt.start()
-    w = Worker(WorkerOptions(rig="sim-1", database_url=url, pacing="realtime", max_runs=1))
+    w = Worker(WorkerOptions(rig="sim-1", database_url=url, pacing="realtime", max_runs=1,
+                             cpu="auto"))
     w.open()
     w.serve_forever()
     lt.join(timeout=30)

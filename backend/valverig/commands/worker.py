@@ -37,6 +37,9 @@ def worker_cmd(
     lease_s: Annotated[float, typer.Option(min=2.0, max=300.0, help="lease duration")] = 10.0,
     max_runs: Annotated[int | None, typer.Option(min=1, help="exit after this many runs")] = (
         None),
+    cpu: Annotated[str, typer.Option(help="pin a rig worker's threads to one CPU: auto (a "
+                                     "lockstep worker, on a CPU chosen from the rig's name), "
+                                     "none, or a CPU number")] = "auto",
 ) -> None:
     """One control worker bound to one rig, or (``--campaigns``) one compute worker
     (DESIGN.md sec. 3)."""
@@ -69,7 +72,8 @@ def worker_cmd(
                          simulated=not interface or (interface == "virtual" and not channel),
                          interface=interface or "virtual", channel=channel, bitrate=bitrate,
                          pacing=pacing, lease_s=lease_s, max_runs=max_runs,
-                         spool_dir=str(settings.spool_dir) if settings.spool_dir else None)
+                         spool_dir=str(settings.spool_dir) if settings.spool_dir else None,
+                         cpu=cpu)
     try:
         code = run_worker(opts)
     except (WorkerConfigError, RigBusyError, UnknownRigError) as err:

@@ -13,6 +13,7 @@ import tempfile
 import threading
 import time
 import uuid
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -78,6 +79,38 @@ class WorkerOptions:
     seed: int = 1
     standby: bool = False  # wait for a busy rig instead of refusing to start
     spool_dir: str | None = None  # trace spool during database outages (None: temp dir)
+    cpu: str = "none"  # pin the worker's threads to one CPU: "auto" (lockstep workers), "none"
+    # or a CPU number
+
+
+def pin_to_cpu(choice: str, key: str) -> int | None:
+    """Pin the calling thread, and the threads it starts afterwards, to one CPU.
+
+    The worker's threads (control loop, simulated node, bus notifier) hand every frame to
+    each other and the GIL runs one of them at a time anyway: on one CPU a hand-off costs
+    about 10 us, across the CPUs of a virtual machine up to 100 us (measured here: lockstep
+    3-5x real time unpinned, 10-11x pinned). ``auto`` picks the CPU from ``key`` (the rig's
+    name), so that workers of several rigs spread over the machine."""
+    if choice == "none":
+        return None
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return None
+    if choice == "auto":
+        if len(cpus) < 2:
+            return None
+        cpu = cpus[zlib.crc32(key.encode()) % len(cpus)]
+    else:
+        try:
+            cpu = int(choice)
+        except ValueError:
+            raise WorkerConfigError(f"--cpu must be auto, none or a CPU number, not {choice!r}"
+                                    ) from None
+        if cpu not in cpus:
+            raise WorkerConfigError(f"--cpu {cpu}: this process may run on CPUs {cpus}")
+    os.sched_setaffinity(0, {cpu})
+    return cpu
 
 
 class _Patient:
@@ -160,6 +193,12 @@ class Worker:
 
     def open(self) -> None:
         o = self.opts
+        # before any of the worker's threads start; "auto" pins lockstep workers only: a
+        # real-time loop gained nothing measurable here and would share its one CPU with
+        # the trace writer's database work
+        cpu = pin_to_cpu(o.cpu if o.cpu != "auto" or o.pacing == "lockstep" else "none", o.rig)
+        if cpu is not None:
+            log.info("worker threads on CPU %d", cpu)
         self.registered = False
         try:
             self.store.register_rig(o.rig)
