@@ -24,12 +24,11 @@ from typing import Any
 
 from sqlalchemy.exc import InterfaceError, OperationalError
 
-from ..db.migrate import current_revision, head_revision
 from ..db.session import make_engine
 from ..physics.campaign import NOMINAL_TRACE_CHANNELS, nominal_traces, run_chunk
 from .campaign_store import CampaignStore, ClaimedChunk
 from .executors import ChunkExecutor, ChunkFuture, make_executor
-from .process import WorkerConfigError
+from .process import require_known_schema
 
 log = logging.getLogger(__name__)
 RENEW_S = 1.0
@@ -72,11 +71,7 @@ class CampaignWorker:
         self.opts = opts
         self.stop = threading.Event()
         self.engine = make_engine(opts.database_url)
-        cur, head = current_revision(self.engine), head_revision()
-        if cur != head:
-            raise WorkerConfigError(
-                f"the database schema is {cur or 'empty'}, this worker knows {head}: run "
-                "`valverig db upgrade` once, from one place, with the matching version")
+        require_known_schema(self.engine)
         self.worker_id = f"{socket.gethostname()}:{os.getpid()}:campaigns:{uuid.uuid4().hex[:6]}"
         self.store = CampaignStore(self.engine, worker_id=self.worker_id, lease_s=opts.lease_s)
         self.executor = executor or make_executor(opts.dask_scheduler, threads=opts.threads)

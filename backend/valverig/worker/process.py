@@ -64,6 +64,16 @@ class WorkerConfigError(RuntimeError):
     """The worker cannot start: an unknown schema, rig or interface."""
 
 
+def require_known_schema(engine) -> None:
+    """Refuse a database whose schema is not the one this version knows (DESIGN.md sec. 5:
+    upgrade once, from one place)."""
+    cur, head = current_revision(engine), head_revision()
+    if cur != head:
+        raise WorkerConfigError(
+            f"the database schema is {cur or 'empty'}, this worker knows {head}: run "
+            "`valverig db upgrade` once, from one place, with the matching version")
+
+
 @dataclass(frozen=True)
 class WorkerOptions:
     rig: str
@@ -150,11 +160,7 @@ class Worker:
         self.opts = opts
         self.stop = threading.Event()
         self.engine = make_engine(opts.database_url)
-        cur, head = current_revision(self.engine), head_revision()
-        if cur != head:
-            raise WorkerConfigError(
-                f"the database schema is {cur or 'empty'}, this worker knows {head}: run "
-                "`valverig db upgrade` once, from one place, with the matching version")
+        require_known_schema(self.engine)
         self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{opts.rig}:{uuid.uuid4().hex[:6]}"
         self.spool_dir = Path(opts.spool_dir) if opts.spool_dir else (
             Path(tempfile.gettempdir()) / "valverig-spool")
