@@ -18,6 +18,7 @@ import tempfile
 import threading
 import time
 
+import aiohttp
 import httpx
 import numpy as np
 
@@ -68,34 +69,46 @@ def main() -> None:
             procs.append(subprocess.Popen([*py, "worker", "--rig", r, "--simulated",
                                            "--realtime"], env=env, stdout=subprocess.DEVNULL,
                                           stderr=subprocess.DEVNULL))
-        for _ in range(240):
-            if all(c.get(f"/runs/{i}").json()["status"] == "running" for i in runs):
+        # the load starts once all three loops have run for a second: a worker's start-up
+        # (imports, compiled code loaded, the run prepared) is not "3 rigs running"
+        for _ in range(480):
+            tr = [c.get(f"/runs/{i}/trace", params={"channels": "time_s", "max_points": 2})
+                  for i in runs]
+            if all(r.status_code == 200 and (r.json()["t1_s"] or 0.0) >= 1.0 for r in tr):
                 break
             time.sleep(0.25)
+        else:
+            raise SystemExit("the three rigs did not start sampling within 120 s")
         t_end = time.monotonic() + args.seconds
         lat: list[float] = []
+        errors: list[int] = []
         sse: list[tuple[float, float]] = []
 
-        # the clients are asyncio tasks on one event loop in their own thread: 50 client
-        # threads would measure this process' GIL as much as the service
-        async def poller(cl: httpx.AsyncClient, i: int) -> None:
+        # the clients are asyncio tasks on one event loop in their own thread (50 client
+        # threads would measure this process' GIL as much as the service), each with its
+        # own keep-alive connection, on aiohttp: httpx's pool costs ~5 ms of CPU per request
+        # here, and that CPU is taken from the service and the rigs on a 2-core machine
+        async def poller(i: int) -> None:
             rid = runs[i % len(runs)]
             await asyncio.sleep(0.5 * i / args.clients)  # spread over the 0.5 s period
-            nxt = time.monotonic()
-            while time.monotonic() < t_end:
-                t0 = time.perf_counter()
-                r = await cl.get(f"/runs/{rid}")
-                dt = time.perf_counter() - t0
-                if r.status_code == 200:
-                    lat.append(dt)
-                nxt += 0.5
-                await asyncio.sleep(max(0.0, nxt - time.monotonic()))
+            conn = aiohttp.TCPConnector(limit=1)
+            async with aiohttp.ClientSession(base_url=f"http://127.0.0.1:{port}",
+                                             headers=h, connector=conn) as cl:
+                nxt = time.monotonic()
+                while time.monotonic() < t_end:
+                    t0 = time.perf_counter()
+                    async with cl.get(f"/api/v1/runs/{rid}") as r:
+                        await r.read()
+                        dt = time.perf_counter() - t0
+                        if r.status == 200:
+                            lat.append(dt)
+                        else:
+                            errors.append(r.status)
+                    nxt += 0.5
+                    await asyncio.sleep(max(0.0, nxt - time.monotonic()))
 
         async def clients() -> None:
-            limits = httpx.Limits(max_connections=args.clients + 5)
-            async with httpx.AsyncClient(base_url=base, headers=h, timeout=10,
-                                         limits=limits) as cl:
-                await asyncio.gather(*(poller(cl, i) for i in range(args.clients)))
+            await asyncio.gather(*(poller(i) for i in range(args.clients)))
 
         def viewer() -> None:
             with httpx.stream("GET", f"{base}/runs/{runs[0]}/events", headers=h,
@@ -117,17 +130,20 @@ def main() -> None:
             t.join(timeout=args.seconds + 30)
         for i in runs:
             c.post(f"/runs/{i}/cancel")
+        ends = {}
         for _ in range(120):  # the start time is stored with the run's outcome
-            if c.get(f"/runs/{runs[0]}").json()["status"] in ("finished", "aborted",
-                                                               "cancelled"):
+            ends = {i: c.get(f"/runs/{i}").json() for i in runs}
+            if all(e["status"] in ("finished", "aborted", "cancelled") for e in ends.values()):
                 break
             time.sleep(0.25)
-        t0 = (c.get(f"/runs/{runs[0]}").json().get("loop_timing") or {}).get("t0_unix_s")
+        t0 = (ends[runs[0]].get("loop_timing") or {}).get("t0_unix_s")
+        loops = [e.get("loop_timing") or {} for e in ends.values()]
         a = np.array(lat)
         rows = [{"figure": f"GET /runs/{{id}}, {args.clients} clients at 2 Hz, 3 real-time "
                            "rigs, p99", "value": f"{np.percentile(a, 99) * 1e3:.1f} ms (p50 "
-                           f"{np.percentile(a, 50) * 1e3:.1f}, {len(a)} requests)",
-                 "goal": "< 100 ms", "met": bool(np.percentile(a, 99) < 0.1)}]
+                           f"{np.percentile(a, 50) * 1e3:.1f}, {len(a)} requests, "
+                                    f"{len(errors)} errors)",
+                 "goal": "< 100 ms", "met": bool(np.percentile(a, 99) < 0.1 and not errors)}]
         if t0 and len(sse) > 4:
             s = np.array([got - (t0 + t) for got, t in sse[2:]])
             rows.append({"figure": "SSE latency under that load, p95",
@@ -138,6 +154,14 @@ def main() -> None:
             rows.append({"figure": "SSE latency under that load", "value": "not measured "
                          "(the run's start time was not recorded)", "goal": "< 500 ms",
                          "met": False})
+        if all(lt.get("periods") for lt in loops):
+            # the rigs must keep their period while the service is loaded: 2 cores for three
+            # rigs, the service and the clients is a crowded machine
+            over = sum(lt["overruns"] for lt in loops) / sum(lt["periods"] for lt in loops)
+            rows.append({"figure": "the 3 rigs' loops under that load: error p99, overruns",
+                         "value": f"{max(lt['error_p99_ms'] for lt in loops):.2f} ms, "
+                                  f"{100 * over:.2f} % of periods",
+                         "goal": "reported (see worker)", "met": True})
         write("load", rows)
     finally:
         for p in procs[1:] + procs[:1]:

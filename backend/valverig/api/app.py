@@ -40,6 +40,7 @@ from .security import AppGuard
 from .security_headers import SecurityHeadersMiddleware
 
 API_PREFIX = "/api/v1"
+SERVICE_CONNECTIONS = 20
 log = logging.getLogger("valverig.api")
 
 
@@ -47,7 +48,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     """The service for ``settings`` (default: the process's). The database must already be
     migrated (``valverig db upgrade``; ``valverig serve`` does it)."""
     settings = settings or get_settings()
-    engine = make_engine(settings.database_url)
+    # sync routes run on AnyIO's thread pool (40 threads): the pool keeps a connection
+    # for each busy thread instead of reconnecting under a burst of requests
+    engine = make_engine(settings.database_url, connections=SERVICE_CONNECTIONS)
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:

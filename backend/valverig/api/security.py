@@ -29,6 +29,8 @@ from fastapi.dependencies.models import Dependant
 from fastapi.params import Depends as DependsParam
 from fastapi.routing import APIRoute
 from fastapi.security import APIKeyCookie, OAuth2PasswordBearer
+from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from valverig.auth import credentials
 from valverig.auth.principal import Principal
@@ -41,7 +43,7 @@ from valverig.physics.errors import Issue
 
 from . import audit_trail
 from .audit_trail import request_now
-from .deps import READ_METHODS
+from .deps import READ_METHODS, SessionDep
 
 log = logging.getLogger("valverig.api.security")
 
@@ -67,13 +69,18 @@ def _unauthenticated(msg: str, *, type_: str = "not_authenticated",
     return err
 
 
-def authenticate(request: Request) -> Principal:
-    """The request's principal (once per request), or UnauthorizedError/ForbiddenError."""
+def authenticate(request: Request, session: Session | None = None) -> Principal:
+    """The request's principal (once per request), or UnauthorizedError/ForbiddenError.
+
+    ``session``: the request's own session (the role check shares it with the route, so a
+    request opens one transaction, not two); without it a short one of its own."""
     cached: Principal | None = getattr(request.state, "principal", None)
     if cached is not None:
         return cached
+    if session is None:
+        with request.app.state.sessionmaker() as own:
+            return authenticate(request, own)
     now = request_now(request)
-    factory = request.app.state.sessionmaker
     header = request.headers.get("authorization")
     if header is not None:
         scheme, _, value = header.partition(" ")
@@ -81,22 +88,26 @@ def authenticate(request: Request) -> Principal:
         if scheme.lower() != "bearer" or not value:
             raise _unauthenticated("send the credentials as Authorization: Bearer <token>",
                                    error="invalid_request")
-        with factory() as s:
-            found = accounts.principal_for_token(s, value, now=now)
+        found = accounts.principal_for_token(session, value, now=now)
         if found is None:
             raise _unauthenticated("the token is unknown, revoked or expired",
                                    type_="invalid_token", error="invalid_token")
         principal, due = found
         if due and principal.token_id is not None:
-            with transaction(factory) as s:
-                accounts.touch_token(s, principal.token_id, now=now)
+            if request.method in READ_METHODS:
+                # the request's own transaction only reads: the touch commits on its own
+                with transaction(request.app.state.sessionmaker) as s:
+                    accounts.touch_token(s, principal.token_id, now=now)
+            else:
+                # a write already holds the write lock (SQLite): a second transaction would
+                # wait for it; the touch commits with the write
+                accounts.touch_token(session, principal.token_id, now=now)
     else:
         cookie = request.cookies.get(SESSION_COOKIE)
         if not cookie:
             raise _unauthenticated("not authenticated: send Authorization: Bearer <token> "
                                    "or sign in (POST /api/v1/auth/session)")
-        with factory() as s:
-            check = accounts.principal_for_session(s, cookie, now=now)
+        check = accounts.principal_for_session(session, cookie, now=now)
         if check is None:
             raise _unauthenticated("the session is unknown, signed out or expired; sign in "
                                    "again", type_="invalid_session")
@@ -126,8 +137,9 @@ class RoleRequirement:
         request: Request,
         _bearer: Annotated[str | None, Depends(bearer_scheme)],
         _cookie: Annotated[str | None, Depends(cookie_scheme)],
+        session: SessionDep,
     ) -> Principal:
-        principal = authenticate(request)
+        principal = authenticate(request, session)
         if not at_least(principal.role, self.role):
             raise ForbiddenError([Issue((), f"this operation needs the role {self.role}; "
                                         f"{principal.name!r} acts as {principal.role}")],
@@ -154,9 +166,13 @@ Technician = Annotated[Principal, Depends(_REQUIREMENTS["technician"])]
 Admin = Annotated[Principal, Depends(_REQUIREMENTS["admin"])]
 
 
-def current_principal(request: Request) -> Principal:
-    """The authenticated principal (for routes whose declaration already checked it)."""
-    return authenticate(request)
+async def current_principal(request: Request) -> Principal:
+    """The authenticated principal (for routes whose declaration already checked it: no
+    thread of the pool is needed to read it)."""
+    cached: Principal | None = getattr(request.state, "principal", None)
+    if cached is not None:
+        return cached
+    return await run_in_threadpool(authenticate, request)
 
 
 CurrentPrincipal = Annotated[Principal, Depends(current_principal)]
@@ -190,13 +206,14 @@ def declared_access(route: object) -> str | None:
     return access
 
 
-def enforce_declared_access(request: Request) -> None:
+async def enforce_declared_access(request: Request) -> None:
     """The app-wide first dependency: refuse a route without a declared role; open the
-    audit record of a write."""
+    audit record of a write. A coroutine: it runs on every request and needs no thread of
+    the pool (only a route without a declaration authenticates, in a thread)."""
     route = request.scope.get("route")
     access = declared_access(route)
     if access is None:
-        authenticate(request)
+        await run_in_threadpool(authenticate, request)
         log.error("%s %s declares no role: refused (declare require(...) or PUBLIC)",
                   request.method, getattr(route, "path", request.url.path))
         raise ForbiddenError([Issue((), "this operation declares no role and is refused")],

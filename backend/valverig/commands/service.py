@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import logging
 
 import typer
@@ -96,6 +97,11 @@ def serve(
     api = create_app(settings)
     # runs whose worker's lease expired are aborted ("worker lost") and their rigs freed
     reaper = start_reaper(api.state.engine, interval_s=2.0)
+    # the start-up heap (numpy, SQLAlchemy, pydantic, the app: ~200,000 objects) goes to the
+    # permanent generation: a full collection traversing it held the GIL for ~140 ms, and
+    # every request in flight waited for it
+    gc.collect()
+    gc.freeze()
     try:
         uvicorn.run(api, host=host, port=port, log_level="info")
     finally:

@@ -231,16 +231,19 @@ TOUCH_EVERY = timedelta(minutes=5)
 def principal_for_token(session: Session, raw: str, *, now: datetime
                         ) -> tuple[Principal, bool] | None:
     """The principal of a bearer token (None: unknown, revoked, expired, user disabled) and
-    whether its ``last_used_at`` is due for an update."""
-    row = session.scalar(select(ApiToken).where(ApiToken.token_hash == credentials.digest(raw)))
-    if row is None or row.revoked_at is not None or row.expires_at <= now:
-        return None
-    user = row.user
-    if user.disabled:
+    whether its ``last_used_at`` is due for an update. One statement: every request of a
+    script pays for it."""
+    row = session.execute(
+        select(ApiToken.id, ApiToken.role.label("token_role"), ApiToken.revoked_at,
+               ApiToken.expires_at, ApiToken.last_used_at, User.id.label("user_id"),
+               User.name, User.role.label("user_role"), User.disabled)
+        .join(User, User.id == ApiToken.user_id)
+        .where(ApiToken.token_hash == credentials.digest(raw))).one_or_none()
+    if row is None or row.revoked_at is not None or row.expires_at <= now or row.disabled:
         return None
     due = row.last_used_at is None or now - row.last_used_at >= TOUCH_EVERY
-    p = Principal(user_id=user.id, name=user.name, role=lower(row.role, user.role),
-                  user_role=user.role, via="token", token_id=row.id)  # type: ignore[arg-type]
+    p = Principal(user_id=row.user_id, name=row.name, role=lower(row.token_role, row.user_role),
+                  user_role=row.user_role, via="token", token_id=row.id)  # type: ignore[arg-type]
     return p, due
 
 
@@ -257,15 +260,16 @@ class SessionCheck:
 
 
 def principal_for_session(session: Session, raw: str, *, now: datetime) -> SessionCheck | None:
-    row = session.scalar(select(BrowserSession).where(
-        BrowserSession.token_hash == credentials.digest(raw)))
-    if row is None or row.revoked_at is not None or row.expires_at <= now:
+    row = session.execute(
+        select(BrowserSession.id, BrowserSession.revoked_at, BrowserSession.expires_at,
+               BrowserSession.csrf_hash, User.id.label("user_id"), User.name, User.role,
+               User.disabled)
+        .join(User, User.id == BrowserSession.user_id)
+        .where(BrowserSession.token_hash == credentials.digest(raw))).one_or_none()
+    if row is None or row.revoked_at is not None or row.expires_at <= now or row.disabled:
         return None
-    user = row.user
-    if user.disabled:
-        return None
-    p = Principal(user_id=user.id, name=user.name, role=user.role,  # type: ignore[arg-type]
-                  user_role=user.role, via="session", session_id=row.id)  # type: ignore[arg-type]
+    p = Principal(user_id=row.user_id, name=row.name, role=row.role,  # type: ignore[arg-type]
+                  user_role=row.role, via="session", session_id=row.id)  # type: ignore[arg-type]
     return SessionCheck(p, row.csrf_hash, row.expires_at)
 
 

@@ -20,10 +20,21 @@ SQLITE_BUSY_TIMEOUT_MS = 10_000
 BEGIN_OPTION = "valverig_sqlite_begin"
 
 
-def make_engine(url: str, **kwargs: Any) -> Engine:
+def make_engine(url: str, *, connections: int | None = None, **kwargs: Any) -> Engine:
+    """The engine for ``url``. ``connections``: how many connections the pool keeps open
+    (a server answering requests on a thread pool wants about as many as it has threads:
+    a pool smaller than the concurrency opens and closes its overflow connection on every
+    request, and a request then waits for a connection it had to make)."""
     u = make_url(url)
+    if connections is not None:
+        kwargs.setdefault("pool_size", connections)
+        kwargs.setdefault("max_overflow", connections)
     if u.get_backend_name() == "sqlite":
         db = u.database
+        if not db or db == ":memory:" or "mode=memory" in db:
+            # an in-memory database lives in one connection: its pool is not a QueuePool
+            kwargs.pop("pool_size", None)
+            kwargs.pop("max_overflow", None)
         if db and db != ":memory:" and not db.startswith("file:"):
             # the default URL points into ./var, which a fresh clone does not have
             Path(db).parent.mkdir(parents=True, exist_ok=True)
