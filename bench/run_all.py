@@ -12,7 +12,8 @@ from pathlib import Path
 
 HERE = Path(__file__).parent
 SCRIPTS = ["bench_simulation.py", "bench_robustness.py", "bench_campaigns.py", "validation.py",
-           "bench_api.py", "bench_worker.py", "load.py", "bench_frontend.py"]
+           "bench_api.py", "bench_worker.py", "bench_endurance_metrics.py", "load.py",
+           "bench_frontend.py"]
 
 
 def _api_rows(data: dict) -> list[dict]:

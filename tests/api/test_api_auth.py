@@ -353,3 +353,47 @@ def test_no_wildcard_cors(database):
     assert ok.headers["access-control-allow-origin"] == "https://ui.example"
     bad = c.get("/api/v1/health", headers={"Origin": "https://evil.example"})
     assert "access-control-allow-origin" not in bad.headers
+
+
+# --- a token's last use ------------------------------------------------------------------------
+
+def _last_used(db, token_id: int):
+    from valverig.db.models import ApiToken
+
+    with db.sessionmaker() as s:
+        return s.get(ApiToken, token_id).last_used_at
+
+
+def test_last_use_is_recorded_by_writes_and_reads_without_waiting(app, db, api_tokens, clock):
+    """The role check shares the request's transaction. A write holds the write lock from
+    its start (SQLite), so a token's first use in a write records the use in that
+    transaction; a second transaction would wait for the lock the request holds."""
+    import time
+
+    from valverig.db.models import ApiToken
+
+    tech = make_client(app, api_tokens["technician"])
+    tid = next(t["id"] for t in tech.get("/api/v1/tokens").json()["items"])
+    with db.sessionmaker() as s:
+        s.get(ApiToken, tid).last_used_at = None
+        s.commit()
+    t0 = time.monotonic()
+    r = tech.post("/api/v1/devices", json=device_body())
+    assert r.status_code == 201, r.text
+    assert time.monotonic() - t0 < 2.0  # the busy timeout is 10 s
+    first = _last_used(db, tid)
+    assert first is not None and abs((first - clock.now).total_seconds()) < 1
+    clock.advance(minutes=1)
+    assert tech.get(ME).status_code == 200
+    assert _last_used(db, tid) == first  # at most one update per 5 minutes
+    clock.advance(minutes=5)
+    assert tech.get(ME).status_code == 200
+    assert abs((_last_used(db, tid) - clock.now).total_seconds()) < 1
+    viewer = make_client(app, api_tokens["viewer"])
+    vid = next(t["id"] for t in viewer.get("/api/v1/tokens").json()["items"])
+    before = _last_used(db, vid)
+    clock.advance(minutes=6)
+    refused = viewer.post("/api/v1/devices", json=device_body(serial="SN-touch-v"))
+    assert refused.status_code == 403
+    # the refused write rolled back, its touch with it; nothing was half-stored
+    assert _last_used(db, vid) == before

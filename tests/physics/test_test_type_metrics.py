@@ -145,3 +145,52 @@ def test_available_torque_and_margin_of_a_nominal_stroke():
     assert 1.2 < tm["torque_margin_min"] < 3.0
     assert tm["stroke_time_max_s"] == pytest.approx(11.0, abs=1.5)
     assert tm["break_away_delay_max_s"] < 2.0
+
+
+def test_trace_windows_select_exactly_what_the_masks_did():
+    """Windows are slices found by bisection on the sorted time (an endurance trace has
+    thousands of strokes): the same samples as ``t0 - 1 ns <= t <= t1 + 1 ns``."""
+    from valverig.physics.trace_metrics import _Windows
+
+    rng = np.random.default_rng(3)
+    t = np.sort(np.round(rng.uniform(0.0, 100.0, 5000), 2))  # sorted, with repeats
+    edges = [(float(t[10]), float(t[200])), (float(t[10]) + 5e-10, float(t[200]) - 5e-10),
+             (-5.0, 3.0), (99.0, 150.0), (40.0, 39.0), (200.0, 300.0), (-3.0, -1.0)]
+    edges += [tuple(sorted(rng.uniform(-1.0, 101.0, 2))) for _ in range(50)]
+    for t_sorted in (t, t[::-1].copy()):  # the reversed trace takes the mask path
+        w = _Windows(t_sorted)
+        assert w.sorted == (t_sorted is t)
+        for t0, t1 in edges:
+            mask = (t_sorted >= t0 - 1e-9) & (t_sorted <= t1 + 1e-9)
+            np.testing.assert_array_equal(t_sorted[w(t0, t1)], t_sorted[mask])
+
+
+def test_endurance_metrics_of_a_disk_backed_trace_equal_those_in_memory(tmp_path):
+    """The worker keeps the metrics' samples in a scratch file and evaluates its map."""
+    from scipy.signal import lfilter
+
+    from valverig.physics.trace_metrics import trace_metrics
+    from valverig.worker.metric_buffer import MetricBuffer
+
+    seq = expand(parse_sequence([{"type": "cycles", "count": 4}]), SPAN)
+    t = np.arange(0.0, seq.duration_s + 2.0, 0.002)
+    sp = np.asarray(seq.setpoint_deg(t), dtype=float)
+    a = 1.0 - math.exp(-0.002 / 0.3)
+    x = lfilter([a], [1.0, a - 1.0], sp)
+    mref = 1500.0 + 30.0 * np.abs(x - 45.0)
+    rows = np.column_stack([t, sp, x, mref, 0.97 * mref, np.full(len(t), 5000.0)])
+    names = ("time_s", "setpoint_deg", "angle_deg", "torque_ref_nm", "torque_nm",
+             "available_torque_nm")
+    in_memory = trace_metrics({c: rows[:, j] for j, c in enumerate(names)}, seq)
+    with MetricBuffer(6, tmp_path) as buf:
+        for k in range(0, len(rows), 50):
+            buf.append(rows[k:k + 50])
+        cols = buf.array()
+        assert isinstance(cols, np.memmap)
+        on_disk = trace_metrics({c: cols[:, j] for j, c in enumerate(names)}, seq)
+        del cols
+    assert on_disk == in_memory
+    assert in_memory["cycles_completed"] == 4 and len(in_memory["strokes"]) == 8
+    # the measured torque is 3 % under the reference: each stroke's RMS error is 3 % of the
+    # reference over the stroke relative to the run's maximum
+    assert all(0.0 < s["torque_rms_error_pct"] <= 3.0 + 1e-9 for s in in_memory["strokes"])

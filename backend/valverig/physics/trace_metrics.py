@@ -57,8 +57,26 @@ def _finite(vals) -> list[float]:
     return [float(v) for v in vals if v is not None and math.isfinite(v)]
 
 
-def _window(t: np.ndarray, t0: float, t1: float) -> np.ndarray:
-    return (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
+class _Windows:
+    """Index ranges of ``t0 <= t <= t1`` (1 ns tolerance). The trace's time is sorted, so a
+    window is a slice found by bisection: an endurance run has thousands of strokes over
+    millions of samples, and a boolean mask per stroke would cost O(samples) each (and read
+    the whole of a disk-backed trace each time). An unsorted trace falls back to masks."""
+
+    def __init__(self, t: np.ndarray) -> None:
+        self.t = t
+        self.sorted = len(t) < 2 or bool(np.all(t[1:] >= t[:-1]))
+
+    def __call__(self, t0: float, t1: float) -> slice | np.ndarray:
+        if not self.sorted:
+            return np.flatnonzero((self.t >= t0 - 1e-9) & (self.t <= t1 + 1e-9))
+        lo = int(np.searchsorted(self.t, t0 - 1e-9, side="left"))
+        hi = int(np.searchsorted(self.t, t1 + 1e-9, side="right"))
+        return slice(lo, max(lo, hi))
+
+
+def _count(w: slice | np.ndarray) -> int:
+    return w.stop - w.start if isinstance(w, slice) else len(w)
 
 
 def trace_metrics(trace: Mapping[str, np.ndarray], seq: ExpandedSequence) -> dict:
@@ -72,6 +90,10 @@ def trace_metrics(trace: Mapping[str, np.ndarray], seq: ExpandedSequence) -> dic
     span = seq.run_deg
     roles = seq.roles()
     t_end = float(t[-1]) if len(t) else 0.0
+    window = _Windows(t)
+    # the profile maximum seen over the run normalises every stroke's error: once, not per
+    # stroke
+    m_max = float(np.nanmax(mref)) if np.any(np.isfinite(mref)) else math.nan
     steps, loops, strokes = [], [], []
     n = seq.n
     i = 0
@@ -83,13 +105,13 @@ def trace_metrics(trace: Mapping[str, np.ndarray], seq: ExpandedSequence) -> dic
             # the step's window: its settling hold (the next segment)
             t0 = float(seq.t0_s[i])
             t1 = float(seq.t1_s[i + 1]) if i + 1 < n and seq.kind[i + 1] == HOLD else t0
-            pre = _window(t, t0 - 1.0, t0 - 1e-6)
-            win = _window(t, t0, t1)
-            if t1 <= t_end and win.sum() > 4:
+            pre = window(t0 - 1.0, t0 - 1e-6)
+            win = window(t0, t1)
+            if t1 <= t_end and _count(win) > 4:
                 steps.append(step_metrics(
                     t[win], x[win], t_step_s=t0, setpoint_from_deg=float(seq.phi0_deg[i]),
                     commanded_deg=float(seq.phi1_deg[i]), span_deg=span,
-                    noise_band_deg=noise_band_deg(x[pre]) if pre.sum() > 2 else 0.0,
+                    noise_band_deg=noise_band_deg(x[pre]) if _count(pre) > 2 else 0.0,
                 ).to_dict())
         elif kind == RAMP and role == ROLE_LOOP:
             j = i + 1
@@ -97,8 +119,8 @@ def trace_metrics(trace: Mapping[str, np.ndarray], seq: ExpandedSequence) -> dic
                 j += 1
             if j < n and seq.t1_s[j] <= t_end + 1e-9:
                 up, dn = (i, j) if seq.phi1_deg[i] > seq.phi0_deg[i] else (j, i)
-                wu = _window(t, seq.t0_s[up], seq.t1_s[up])
-                wd = _window(t, seq.t0_s[dn], seq.t1_s[dn])
+                wu = window(seq.t0_s[up], seq.t1_s[up])
+                wd = window(seq.t0_s[dn], seq.t1_s[dn])
                 speed = abs(seq.phi1_deg[i] - seq.phi0_deg[i]) / max(
                     seq.t1_s[i] - seq.t0_s[i], 1e-12)
                 loops.append(loop_metrics(sp[wu], x[wu], sp[wd], x[wd], span_deg=span,
@@ -107,7 +129,7 @@ def trace_metrics(trace: Mapping[str, np.ndarray], seq: ExpandedSequence) -> dic
             continue
         elif (kind == RAMP and role == ROLE_PLAIN
               and abs(seq.phi1_deg[i] - seq.phi0_deg[i]) >= STROKE_FRACTION * span):
-            strokes.append(_stroke(t, x, mref, meas, avail, seq, i, t_end))
+            strokes.append(_stroke(window, x, mref, meas, avail, m_max, seq, i, t_end))
         i += 1
     out: dict = {"steps": steps, "loops": loops, "strokes": strokes}
     out.update(_step_summary(steps))
@@ -142,29 +164,32 @@ def _json_safe(v):
     return v
 
 
-def _stroke(t, x, mref, meas, avail, seq: ExpandedSequence, i: int, t_end: float) -> dict:
+def _stroke(window: _Windows, x, mref, meas, avail, m_max: float, seq: ExpandedSequence,
+            i: int, t_end: float) -> dict:
+    t = window.t
     t0, t1 = float(seq.t0_s[i]), float(seq.t1_s[i])
     target, start = float(seq.phi1_deg[i]), float(seq.phi0_deg[i])
     direction = 1 if target > start else -1
     span = seq.run_deg
     # the stroke lasts until the valve reaches the target or the next ramp begins
-    nxt = [k for k in range(i + 1, seq.n) if seq.kind[k] == RAMP]
-    t_lim = float(seq.t0_s[nxt[0]]) if nxt else t_end
-    win = _window(t, t0, t_lim)
-    tt, xx = t[win] - t0, x[win]
+    nxt = next((k for k in range(i + 1, seq.n) if seq.kind[k] == RAMP), None)
+    t_lim = float(seq.t0_s[nxt]) if nxt is not None else t_end
+    win = window(t0, t_lim)
+    tt, xx = np.asarray(t[win]) - t0, np.asarray(x[win])
     reached = np.flatnonzero(np.abs(xx - target) <= STROKE_TOL_FRACTION * span)
     stroke_time = float(tt[reached[0]]) if len(reached) else None
     moved = np.flatnonzero(np.abs(xx - xx[0]) > BREAKAWAY_FRACTION * span) if len(xx) else []
     breakaway = float(tt[moved[0]]) if len(moved) else None
-    ramp = _window(t, t0, t1)
-    m_max = float(np.nanmax(mref)) if np.any(np.isfinite(mref)) else math.nan
-    err = (mref[ramp] - meas[ramp]) / m_max if m_max > 0 else np.array([])
+    ramp = window(t0, t1)
+    r_ref, r_meas = np.asarray(mref[ramp]), np.asarray(meas[ramp])
+    r_avail, r_x = np.asarray(avail[ramp]), np.asarray(x[ramp])
+    err = (r_ref - r_meas) / m_max if m_max > 0 else np.array([])
     rms = float(100.0 * math.sqrt(np.mean(err**2))) if len(err) else None
-    ok = ramp & np.isfinite(avail) & (mref > 0.01 * m_max)
-    margin = avail[ok] / mref[ok]
+    ok = np.isfinite(r_avail) & (r_ref > 0.01 * m_max)
+    margin = r_avail[ok] / r_ref[ok]
     if len(margin):
         k = int(np.argmin(margin))
-        mmin, at = float(margin[k]), float(x[ok][k])
+        mmin, at = float(margin[k]), float(r_x[ok][k])
     else:
         mmin, at = None, None
     return {"t0_s": t0, "direction": "open" if direction > 0 else "close",

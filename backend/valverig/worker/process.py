@@ -224,7 +224,8 @@ class Worker:
             bus = open_bus(o.interface, o.channel or "can0", o.bitrate)
         self.link = RigLink(bus)
         self.executor = RunExecutor(self.link, pacing=o.pacing, node=self.node,
-                                    cancel_check=self._cancel_requested, stop=self.stop)
+                                    cancel_check=self._cancel_requested, stop=self.stop,
+                                    scratch_dir=self.spool_dir)
 
     def serve_forever(self) -> int:
         bg = threading.Thread(target=self._background, name="worker-heartbeat", daemon=True)

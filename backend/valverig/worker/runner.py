@@ -49,6 +49,7 @@ from ..physics.trace_metrics import trace_metrics
 from ..physics.units import BAR, DEG
 from .interlocks import Interlocks
 from .link import RigLink, Sample
+from .metric_buffer import MetricBuffer
 
 log = logging.getLogger(__name__)
 
@@ -159,10 +160,13 @@ class RunExecutor:
     """Runs snapshots on one rig through ``link``; ``node`` is the simulated rig, if any."""
 
     def __init__(self, link: RigLink, *, pacing: str = "lockstep", node: Any = None,
-                 cancel_check: Any = None, stop: threading.Event | None = None) -> None:
+                 cancel_check: Any = None, stop: threading.Event | None = None,
+                 scratch_dir: Path | None = None) -> None:
         if pacing not in ("lockstep", "realtime"):
             raise ValueError("pacing must be lockstep or realtime")
         self.link = link
+        # the after-run metrics' samples are kept there while a run runs (None: temp dir)
+        self.scratch_dir = scratch_dir
         self.pacing = pacing
         self.node = node
         self.cancel_check = cancel_check
@@ -278,14 +282,16 @@ class RunExecutor:
         avail_model = spec.positioner if device_simulated else None
         i_t, i_a, i_av = (TRACE_CHANNELS.index(c) for c in ("time_s", "angle_deg",
                                                             "available_torque_nm"))
-        kept: list[np.ndarray] = []  # the channels the trace metrics need, for after the run
+        # the channels the trace metrics need after the run, on disk (an endurance job
+        # would otherwise grow the worker by 86 MB an hour at 500 Hz)
+        kept = MetricBuffer(len(_METRIC_CHANNELS), self.scratch_dir)
         keep_cols = [TRACE_CHANNELS.index(c) for c in _METRIC_CHANNELS]
 
         def flush(nb: int) -> None:
             block[:nb, i_av] = available_torque_channel(block[:nb, i_t], block[:nb, i_a],
                                                         prep.seq, avail_model,
                                                         device_rated_torque_nm)
-            kept.append(block[:nb, keep_cols].copy())
+            kept.append(block[:nb, keep_cols])
             writer.put({c: block[:nb, j].copy() for c, j in zip(channels, _COLS, strict=True)})
 
         status = "finished"
@@ -416,15 +422,20 @@ class RunExecutor:
             log.error("CAN log of run %s lost: %s", run_id, err)
         finally:
             tmp.unlink(missing_ok=True)
-        # the lease stays renewed until the trace and the CAN log are stored
-        watch.stop.set()
-        wthread.join(timeout=2.0)
+        # the lease stays renewed until the trace and the CAN log are stored and the metrics
+        # computed (an endurance run's take a while: the reaper must not call it lost)
         met = metrics_from_arrays(metrics, strokes, prep.seq).to_dict()
         met.pop("time_on_stops_s", None)  # the rig does not see the actuator's stops
-        if kept:
-            cols = np.concatenate(kept)
-            met.update(trace_metrics({c: cols[:, j] for j, c in enumerate(_METRIC_CHANNELS)},
-                                     prep.seq))
+        try:
+            if kept.rows:
+                cols = kept.array()
+                met.update(trace_metrics({c: cols[:, j]
+                                          for j, c in enumerate(_METRIC_CHANNELS)}, prep.seq))
+                del cols
+        finally:
+            kept.close()
+            watch.stop.set()
+            wthread.join(timeout=2.0)
         results: list[dict] = []
         verd = None
         if writer_error is not None and status == "finished":
