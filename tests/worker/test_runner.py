@@ -129,3 +129,37 @@ def test_tracking_error_beyond_the_abort_limit_aborts(rig):
         5, RunSpec(sequence=SHORT), sink)
     assert out.status == "aborted"
     assert "tracking error beyond the abort limit" in out.abort_reason
+
+
+@pytest.mark.parametrize("failure", ["too_large", "refused"])
+def test_a_can_log_the_archive_cannot_take_is_kept_on_disk_with_a_note(rig, tmp_path,
+                                                                        monkeypatch, failure):
+    """An endurance run's CAN log outgrows what one database value holds (1 GB, about 16 h
+    at 500 Hz); the database may also refuse it. The run's outcome is stored all the same,
+    the log stays on the worker's disk and a note artifact says why and where."""
+    from valverig.worker import runner
+
+    node, link = rig
+
+    class Refusing(MemorySink):
+        def store_artifact(self, run_id, kind, data, media_type):
+            if kind == "can.blf":
+                raise RuntimeError("value too long for type bytea")
+            super().store_artifact(run_id, kind, data, media_type)
+
+    if failure == "too_large":
+        monkeypatch.setattr(runner, "MAX_ARTIFACT_BYTES", 1000)
+        sink = MemorySink()
+    else:
+        sink = Refusing()
+    out = RunExecutor(link, pacing="lockstep", node=node, scratch_dir=tmp_path).execute(
+        7, RunSpec(sequence=SHORT), sink)
+    assert out.status == "finished", out.abort_reason
+    assert "can.blf" not in sink.artifacts
+    note = sink.artifacts[runner.CAN_LOG_NOT_STORED].decode()
+    kept = tmp_path / "valverig-run-7-can.blf"
+    assert str(kept) in note
+    assert ("more than a database value holds" in note if failure == "too_large"
+            else "value too long" in note)
+    assert _commands(kept.read_bytes())[-1][1].mode == Mode.DEPRESSURISE  # the whole log
+    assert [p.name for p in tmp_path.iterdir()] == [kept.name]  # nothing else left behind

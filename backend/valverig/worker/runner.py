@@ -15,6 +15,7 @@ import gc
 import logging
 import os
 import queue
+import socket
 import sys
 import tempfile
 import threading
@@ -69,6 +70,10 @@ DEPRESSURISE_S = 2.0
 DEPRESSURISED_BAR = 2.0
 CANCEL_POLL_S = 0.05
 FIRST_SAMPLE_S = 20.0
+# the largest file one database value holds: SQLite's default SQLITE_MAX_LENGTH (10^9
+# bytes) and PostgreSQL's 1 GB per bytea
+MAX_ARTIFACT_BYTES = 1_000_000_000
+CAN_LOG_NOT_STORED = "can.blf.not-stored.txt"
 PRECHARGE_S = 60.0  # 1.3 L at 12 L/min takes 6.5 s (physics.md sec. 10)
 WRITER_CLOSE_S = 600.0  # the trace waits this long for a restarting database
 LEASE_RENEW_S = 1.0
@@ -256,7 +261,7 @@ class RunExecutor:
         units = {c: TRACE_UNITS[c] for c in channels}
         writer = sink.trace_writer(run_id, channels, units)
         fd, tmp_name = tempfile.mkstemp(prefix=f"valverig-run-{run_id}-", suffix=".blf",
-                                        dir=record_dir)
+                                        dir=record_dir or self.scratch_dir)
         os.close(fd)
         tmp = Path(tmp_name)
         self.link.drain()
@@ -417,11 +422,9 @@ class RunExecutor:
         self.link.stop_recording()
         try:
             sink.store_artifact(run_id, "depressurise.csv", depress_csv.encode(), "text/csv")
-            sink.store_artifact(run_id, "can.blf", tmp.read_bytes(), "application/octet-stream")
-        except OSError as err:
-            log.error("CAN log of run %s lost: %s", run_id, err)
-        finally:
-            tmp.unlink(missing_ok=True)
+        except Exception as err:
+            log.error("depressurise phase of run %s not stored: %s", run_id, err)
+        self._store_can_log(sink, run_id, tmp)
         # the lease stays renewed until the trace and the CAN log are stored and the metrics
         # computed (an endurance run's take a while: the reaper must not call it lost)
         met = metrics_from_arrays(metrics, strokes, prep.seq).to_dict()
@@ -448,6 +451,36 @@ class RunExecutor:
             stats["t0_unix_s"] = t0_unix  # wall time of the sequence's t = 0
         return Outcome(status, verd, reason, met if samples else None, results, samples, stats,
                        time.perf_counter() - t_wall, self.safe_command_at)
+
+    def _store_can_log(self, sink: Any, run_id: int, tmp: Path) -> None:
+        """The run's CAN log as its artifact ``can.blf``. A log too large for a database
+        value (more than about 16 h of run at 500 Hz: 61 MB an hour) or one the database
+        refuses is not deleted: it stays on this worker's disk, and the artifact
+        ``can.blf.not-stored.txt`` says why and where."""
+        try:
+            size = tmp.stat().st_size
+            if size <= MAX_ARTIFACT_BYTES:
+                sink.store_artifact(run_id, "can.blf", tmp.read_bytes(),
+                                    "application/octet-stream")
+                tmp.unlink(missing_ok=True)
+                return
+            reason = (f"{size / 1e6:.0f} MB, more than a database value holds "
+                      f"({MAX_ARTIFACT_BYTES / 1e6:.0f} MB)")
+        except Exception as err:  # the run's outcome is stored regardless
+            reason = f"{type(err).__name__}: {err}"
+        kept = tmp.with_name(f"valverig-run-{run_id}-can.blf")
+        try:
+            tmp.replace(kept)
+        except OSError:
+            kept = tmp
+        log.error("CAN log of run %s not stored (%s); kept on this worker at %s", run_id,
+                  reason, kept)
+        note = (f"The CAN log of run {run_id} was not stored in the archive: {reason}.\n"
+                f"It is kept on the worker's machine {socket.gethostname()} at {kept}.\n")
+        try:
+            sink.store_artifact(run_id, CAN_LOG_NOT_STORED, note.encode(), "text/plain")
+        except Exception as err:
+            log.error("note on run %s's CAN log not stored either: %s", run_id, err)
 
     def _phase_to_rig(self, now: float, tc: float) -> float:
         """The loop's first deadline, half a period after the rig's samples arrive: each
