@@ -152,14 +152,27 @@ def test_a_can_log_the_archive_cannot_take_is_kept_on_disk_with_a_note(rig, tmp_
         sink = MemorySink()
     else:
         sink = Refusing()
-    out = RunExecutor(link, pacing="lockstep", node=node, scratch_dir=tmp_path).execute(
+    scratch = tmp_path / "spool"  # not there yet: the worker makes it
+    out = RunExecutor(link, pacing="lockstep", node=node, scratch_dir=scratch).execute(
         7, RunSpec(sequence=SHORT), sink)
     assert out.status == "finished", out.abort_reason
     assert "can.blf" not in sink.artifacts
     note = sink.artifacts[runner.CAN_LOG_NOT_STORED].decode()
-    kept = tmp_path / "valverig-run-7-can.blf"
+    kept = scratch / "valverig-run-7-can.blf"
     assert str(kept) in note
     assert ("more than a database value holds" in note if failure == "too_large"
             else "value too long" in note)
     assert _commands(kept.read_bytes())[-1][1].mode == Mode.DEPRESSURISE  # the whole log
-    assert [p.name for p in tmp_path.iterdir()] == [kept.name]  # nothing else left behind
+    assert [p.name for p in scratch.iterdir()] == [kept.name]  # nothing else left behind
+
+
+def test_an_unusable_scratch_directory_falls_back_to_the_temp_directory(rig, tmp_path):
+    node, link = rig
+    blocked = tmp_path / "not-a-directory"
+    blocked.write_text("a file where the spool directory should be")
+    sink = MemorySink()
+    out = RunExecutor(link, pacing="lockstep", node=node, scratch_dir=blocked).execute(
+        8, RunSpec(sequence=SHORT), sink)
+    assert out.status == "finished", out.abort_reason
+    assert _commands(sink.artifacts["can.blf"])[-1][1].mode == Mode.DEPRESSURISE
+    assert out.metrics["cycles_completed"] is None and "strokes" in out.metrics

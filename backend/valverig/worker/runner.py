@@ -260,10 +260,7 @@ class RunExecutor:
         channels = list(WORKER_CHANNELS)
         units = {c: TRACE_UNITS[c] for c in channels}
         writer = sink.trace_writer(run_id, channels, units)
-        fd, tmp_name = tempfile.mkstemp(prefix=f"valverig-run-{run_id}-", suffix=".blf",
-                                        dir=record_dir or self.scratch_dir)
-        os.close(fd)
-        tmp = Path(tmp_name)
+        tmp = self._can_log_file(run_id, record_dir or self.scratch_dir)
         self.link.drain()
         self.link.start_recording(tmp)
         watch = _Watch(sink, run_id, self.cancel_check)
@@ -451,6 +448,26 @@ class RunExecutor:
             stats["t0_unix_s"] = t0_unix  # wall time of the sequence's t = 0
         return Outcome(status, verd, reason, met if samples else None, results, samples, stats,
                        time.perf_counter() - t_wall, self.safe_command_at)
+
+    @staticmethod
+    def _can_log_file(run_id: int, directory: Path | None) -> Path:
+        """The file the run's CAN log is recorded into: in ``directory`` (created if need
+        be), else, if that cannot be used, in the temp directory."""
+        for d in ((directory, None) if directory is not None else (None,)):
+            try:
+                if d is not None:
+                    Path(d).mkdir(parents=True, exist_ok=True)
+                fd, name = tempfile.mkstemp(prefix=f"valverig-run-{run_id}-", suffix=".blf",
+                                            dir=d)
+            except OSError as err:
+                if d is None:
+                    raise
+                log.warning("scratch directory %s cannot be used (%s): the CAN log of run %s "
+                            "is recorded in the temp directory", d, err, run_id)
+                continue
+            os.close(fd)
+            return Path(name)
+        raise AssertionError("unreachable")
 
     def _store_can_log(self, sink: Any, run_id: int, tmp: Path) -> None:
         """The run's CAN log as its artifact ``can.blf``. A log too large for a database
