@@ -52,6 +52,10 @@ def test_campaign_page(served, page):
         "samples_per_row": 3, "sequence": SHORT, "chunk_size": 6})
     assert r.status_code == 201, r.text
     cid = r.json()["id"]
+    reloads: list[float] = []
+    page.on("request", lambda q: reloads.append(time.monotonic())
+            if q.method == "GET" and q.url.endswith(f"/api/v1/campaigns/{cid}") else None)
+    t_open = time.monotonic()
     page.goto(f"{base}/campaigns/{cid}")
     page.wait_for_selector("#table-IV")
     end = time.monotonic() + 180
@@ -60,6 +64,10 @@ def test_campaign_page(served, page):
         time.sleep(0.5)
     # the page follows the SSE progress to the end by itself
     page.wait_for_selector(".badge.finished", timeout=30_000)
+    # progress events move the bar; the whole campaign is reloaded at most every 5 s and
+    # once at the end (not for every event)
+    elapsed = time.monotonic() - t_open
+    assert len(reloads) <= 2 + elapsed / 5.0, (len(reloads), elapsed)
     page.wait_for_selector("#nominal-traces .uplot")
     assert page.locator("#nominal-traces .uplot").count() == 2
     row = page.locator("#table-IV tr[data-row='IV-positioner-gains']")

@@ -76,8 +76,46 @@ def _p(text: str, style: Any) -> Paragraph:
 def report_pdf(*, ident: RunIdentity, trace: Mapping[str, np.ndarray],
                metrics: Mapping[str, Any] | None, criteria: Sequence[Mapping[str, Any]] | None,
                generated_at: datetime | None = None) -> bytes:
-    """The PDF's bytes (one A4 page)."""
+    """The PDF's bytes: one A4 page for a usual run. A run with more criteria or metrics
+    than a page holds goes on over further pages, each footed "page i of n" (the layout is
+    built twice: the first pass counts the pages)."""
     generated_at = generated_at or datetime.now(UTC)
+    png = torque_figure_png(trace) if trace.get("time_s") is not None and \
+        len(trace["time_s"]) else None
+    pages = [0]
+
+    def story() -> list[Any]:
+        return _story(ident, png, metrics, criteria)
+
+    def footer(total: int | None) -> Any:
+        def draw(canvas: Canvas, doc: Any) -> None:
+            pages[0] = max(pages[0], doc.page)
+            canvas.saveState()
+            canvas.setFont("Helvetica", 7)
+            canvas.drawString(15 * mm, 9 * mm, f"valverig run {ident.run_id} - report "
+                              f"generated {local_time(generated_at)} - page {doc.page} of "
+                              f"{total or '?'}")
+            canvas.drawRightString(195 * mm, 9 * mm, "Verify a copy: its SHA-256 is stored "
+                                   f"with the run (GET /api/v1/runs/{ident.run_id}/artifacts)")
+            canvas.restoreState()
+        return draw
+
+    def build(total: int | None) -> bytes:
+        buf = io.BytesIO()
+        doc = SimpleDocTemplate(buf, pagesize=A4, leftMargin=15 * mm, rightMargin=15 * mm,
+                                topMargin=12 * mm, bottomMargin=15 * mm,
+                                title=f"valverig run {ident.run_id} report",
+                                author=ident.operator or "", subject=ident.device_serial,
+                                creator=f"valverig {ident.software_version}")
+        doc.build(story(), onFirstPage=footer(total), onLaterPages=footer(total))
+        return buf.getvalue()
+
+    build(None)
+    return build(pages[0])
+
+
+def _story(ident: RunIdentity, png: bytes | None, metrics: Mapping[str, Any] | None,
+           criteria: Sequence[Mapping[str, Any]] | None) -> list[Any]:
     styles = getSampleStyleSheet()
     small = styles["BodyText"].clone("small", fontSize=8, leading=10)
     h1 = styles["Title"].clone("h1", fontSize=15, leading=18, spaceAfter=2)
@@ -108,8 +146,6 @@ def report_pdf(*, ident: RunIdentity, trace: Mapping[str, np.ndarray],
     t = Table(rows, colWidths=[20 * mm, 68 * mm, 20 * mm, 68 * mm])
     t.setStyle(grid)
     story += [t, Spacer(1, 3 * mm)]
-    png = torque_figure_png(trace) if trace.get("time_s") is not None and \
-        len(trace["time_s"]) else None
     if png:
         story.append(Image(io.BytesIO(png), width=176 * mm, height=66 * mm))
     else:
@@ -151,20 +187,4 @@ def report_pdf(*, ident: RunIdentity, trace: Mapping[str, np.ndarray],
                                                                              colors.red))
         story.append(_p("Made on an EXPIRED sensor calibration: " + ident.calibration, warn))
 
-    def footer(canvas: Canvas, doc: Any) -> None:
-        canvas.saveState()
-        canvas.setFont("Helvetica", 7)
-        canvas.drawString(15 * mm, 9 * mm, f"valverig run {ident.run_id} - report generated "
-                          f"{local_time(generated_at)} - page 1 of 1")
-        canvas.drawRightString(195 * mm, 9 * mm, "Verify a copy: its SHA-256 is stored with "
-                               f"the run (GET /api/v1/runs/{ident.run_id}/artifacts)")
-        canvas.restoreState()
-
-    buf = io.BytesIO()
-    doc = SimpleDocTemplate(buf, pagesize=A4, leftMargin=15 * mm, rightMargin=15 * mm,
-                            topMargin=12 * mm, bottomMargin=15 * mm,
-                            title=f"valverig run {ident.run_id} report",
-                            author=ident.operator or "", subject=ident.device_serial,
-                            creator=f"valverig {ident.software_version}")
-    doc.build(story, onFirstPage=footer, onLaterPages=footer)
-    return buf.getvalue()
+    return story

@@ -19,6 +19,8 @@ function verdictCell(v, extra) {
 
 function pct(v) { return v === null || v === undefined ? "–" : `${v >= 0 ? "+" : ""}${v.toFixed(0)} %`; }
 
+const RELOAD_MS = 5000;
+
 function progressBar(p) {
   return h("div", { class: "progress", id: "campaign-progress" },
     h("div", { class: "progress-bar", style: `width:${(100 * (p.fraction || 0)).toFixed(1)}%` }),
@@ -174,12 +176,24 @@ export async function campaignPage(ctx) {
         do { again = false; const fresh = await api(`/campaigns/${id}`); if (ctx.alive()) { c = fresh; draw(); } } while (again && ctx.alive());
       } catch (err) { banner(err.message); } finally { busy = false; }
     };
+    // each event moves the progress bar at once; the whole campaign (tables, box plots,
+    // traces) is reloaded at most every RELOAD_MS and at the end: a 2000-run campaign sends
+    // hundreds of events, and redrawing every plot for each made the page stutter
+    let last = Date.now(), timer = null; // the campaign was just loaded
+    const later = () => {
+      if (timer) return;
+      timer = setTimeout(() => { timer = null; last = Date.now(); refresh(); },
+        Math.max(0, RELOAD_MS - (Date.now() - last)));
+    };
     es.addEventListener("progress", (ev) => {
       const p = JSON.parse(ev.data);
-      if (p.status !== "queued" && p.status !== "running") es.close();
-      refresh();
+      const done = p.status !== "queued" && p.status !== "running";
+      const bar = host.querySelector("#campaign-progress");
+      if (bar) bar.replaceWith(progressBar(p));
+      c.progress = { ...c.progress, ...p };
+      if (done) { es.close(); clearTimeout(timer); timer = null; refresh(); } else later();
     });
-    ctx.onCleanup(() => es.close());
+    ctx.onCleanup(() => { es.close(); clearTimeout(timer); });
   }
   async function doCancel() {
     try { await api(`/campaigns/${id}/cancel`, { method: "POST" }); c = await api(`/campaigns/${id}`); draw(); } catch (err) { banner(err.message); }
