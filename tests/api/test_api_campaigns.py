@@ -100,6 +100,23 @@ def test_create_campaign_rejects_bad_input_naming_the_field(client, db, patch, l
     assert _counts(db) == before  # nothing half-stored
 
 
+def test_a_malformed_custom_row_reports_its_own_fields_only(client, db):
+    """A row is a default row's key (a string) or a custom row (an object): the error of a
+    bad custom row names its fields, not both alternatives of the union."""
+    before = _counts(db)
+    bad = {k: v for k, v in CUSTOM_ROW.items() if k not in ("low", "high")}
+    r = client.post(API, json=small_campaign(perturbations=[bad]))
+    assert r.status_code == 422, r.text
+    locs = [d["loc"] for d in r.json()["detail"]]
+    assert sorted(locs) == [["body", "perturbations", 0, "custom", "high"],
+                            ["body", "perturbations", 0, "custom", "low"]]
+    r = client.post(API, json=small_campaign(perturbations=[7]))
+    assert r.status_code == 422
+    assert [d["loc"] for d in r.json()["detail"]] == [["body", "perturbations", 0, "default"]]
+    assert "valid string" in r.json()["detail"][0]["msg"]
+    assert _counts(db) == before
+
+
 def test_campaign_roles_and_missing(client, viewer_client, technician_client, anon_client):
     assert anon_client.get(API).status_code == 401
     assert viewer_client.get(API).status_code == 200

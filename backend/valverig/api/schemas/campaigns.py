@@ -6,7 +6,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Discriminator, Field, Tag, field_validator
 
 from valverig.physics.campaign import PerturbationRow
 from valverig.physics.sequence import Step
@@ -15,6 +15,19 @@ from .common import DbId, PublicModel, StrictModel, UtcDatetime
 
 StrategyName = Literal["pressure_limitation", "flow_control"]
 CampaignStatus = Literal["queued", "running", "finished", "cancelled", "failed"]
+
+
+def _row_kind(v: Any) -> str:
+    return "custom" if isinstance(v, dict) else "default"
+
+
+# a default row's key or a custom row, told apart by the JSON type: an invalid custom row
+# then reports its own fields (loc ..., "custom", "low"), not both alternatives' errors
+RowChoice = Annotated[
+    Annotated[Annotated[str, Field(max_length=64)], Tag("default")]
+    | Annotated[PerturbationRow, Tag("custom")],
+    Discriminator(_row_kind),
+]
 
 
 class CampaignCreate(StrictModel):
@@ -36,7 +49,7 @@ class CampaignCreate(StrictModel):
     strategies: list[StrategyName] = Field(
         default_factory=lambda: ["flow_control", "pressure_limitation"], min_length=1,
         max_length=2)
-    perturbations: list[Annotated[str, Field(max_length=64)] | PerturbationRow] | None = Field(
+    perturbations: list[RowChoice] | None = Field(
         None, min_length=1, max_length=50, description=(
             "rows: default row keys (IV-friction, IV-compliance, IV-scaled-profile, "
             "IV-positioner-gains, V-friction, V-compliance, V-valve-bandwidth, "
