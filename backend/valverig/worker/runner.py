@@ -50,6 +50,7 @@ from ..physics.trace_metrics import trace_metrics
 from ..physics.units import BAR, DEG
 from .interlocks import Interlocks
 from .link import RigLink, Sample
+from .loop_timing import LoopTiming
 from .metric_buffer import MetricBuffer
 
 log = logging.getLogger(__name__)
@@ -139,26 +140,6 @@ class _Watch:
                     last_warned = now
                     log.warning("lease/cancel check failed (the run goes on): %s",
                                 str(err).splitlines()[0])
-
-
-def loop_statistics(starts: np.ndarray, period_s: float) -> dict:
-    """Period statistics of a real-time loop: actual periods against the nominal one."""
-    if len(starts) < 3:
-        return {}
-    per = np.diff(starts)
-    err = np.abs(per - period_s)
-    return {
-        "period_s": period_s, "periods": len(per),
-        "p50_ms": float(np.percentile(per, 50) * 1e3),
-        "p99_ms": float(np.percentile(per, 99) * 1e3),
-        "p999_ms": float(np.percentile(per, 99.9) * 1e3),
-        "max_ms": float(per.max() * 1e3),
-        "error_p50_ms": float(np.percentile(err, 50) * 1e3),
-        "error_p99_ms": float(np.percentile(err, 99) * 1e3),
-        "error_p999_ms": float(np.percentile(err, 99.9) * 1e3),
-        "error_max_ms": float(err.max() * 1e3),
-        "overruns": int(np.sum(per > 1.5 * period_s)),
-    }
 
 
 class RunExecutor:
@@ -279,7 +260,7 @@ class RunExecutor:
         block = np.full((max(1, round(0.1 / tc)), len(TRACE_CHANNELS)), np.nan)
         n_block = 0
         samples = 0
-        starts: list[float] = []
+        timing = LoopTiming(tc)  # bounded: an endurance run's periods are many
         # the available-torque channel, as the offline simulator computes it (same function)
         avail_model = spec.positioner if device_simulated else None
         i_t, i_a, i_av = (TRACE_CHANNELS.index(c) for c in ("time_s", "angle_deg",
@@ -343,7 +324,7 @@ class RunExecutor:
                         raise AbortError("stale measurements: no sample from the rig for "
                                          f"{quiet * 1e3:.0f} ms") from None
                 if self.pacing == "realtime":
-                    starts.append(time.monotonic())
+                    timing.tick(time.monotonic())
                     now = time.monotonic()
                     if (s.counter - self._last_counter) & 0xFFFF == 0:
                         # wall time, not periods: a loop catching up after an overrun runs
@@ -443,7 +424,7 @@ class RunExecutor:
         if status == "finished" and criteria:
             results = evaluate(Criteria.model_validate(criteria), met)
             verd = verdict(results)
-        stats = loop_statistics(np.array(starts), tc) if starts else None
+        stats = timing.stats() if timing.started else None
         if stats is not None and t0_unix is not None:
             stats["t0_unix_s"] = t0_unix  # wall time of the sequence's t = 0
         return Outcome(status, verd, reason, met if samples else None, results, samples, stats,
@@ -617,4 +598,4 @@ def _dist(v: float) -> int:
     return int(Distributor.FLOAT)
 
 
-__all__ = ["WORKER_CHANNELS", "AbortError", "Outcome", "RunExecutor", "loop_statistics"]
+__all__ = ["WORKER_CHANNELS", "AbortError", "Outcome", "RunExecutor"]
