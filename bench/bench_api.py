@@ -30,10 +30,11 @@ from sqlalchemy import insert, select, text
 from sqlalchemy.engine import make_url
 
 from valverig.api.app import create_app
+from valverig.auth.passwords import hash_password
 from valverig.config import Settings
-from valverig.db import migrate
+from valverig.db import accounts, migrate
 from valverig.db import runs as runs_svc
-from valverig.db.models import Job, Run
+from valverig.db.models import Job, Run, User, utcnow
 from valverig.db.session import make_engine, make_sessionmaker, transaction
 from valverig.demo import seed
 
@@ -48,15 +49,39 @@ def _pct(xs: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(xs), q))
 
 
-def fill_archive(url: str, n_runs: int) -> None:
+def bench_token(url: str) -> str:
+    """A bearer token of an admin made for the bench, straight in the database (every
+    endpoint but sign-in and /health needs credentials)."""
+    factory = make_sessionmaker(make_engine(url))
+    now = utcnow()
+    with transaction(factory) as s:
+        # no one signs in with it: a hash of a random secret
+        user = User(name=f"bench-{uuid.uuid4().hex[:8]}", role="admin",
+                    password_hash=hash_password(uuid.uuid4().hex),
+                    created_at=now, updated_at=now)
+        s.add(user)
+        s.flush()
+        _, token = accounts.create_token(s, user=user, name="bench", role="admin", now=now,
+                                         expires_at=now + timedelta(hours=2))
+    return token
+
+
+def _client(app: Any, token: str) -> TestClient:
+    return TestClient(app, headers={"Authorization": f"Bearer {token}"})
+
+
+def fill_archive(url: str, n_runs: int) -> str:
+    """The archive of ``n_runs`` runs; returns the bench's token."""
     engine = make_engine(url)
     migrate.upgrade(engine)
     factory = make_sessionmaker(engine)
     with transaction(factory) as s:
         seed(s)
-    app_client = TestClient(create_app(Settings(database_url=url)))
+    token = bench_token(url)
+    app_client = _client(create_app(Settings(database_url=url)), token)
     for name in ("rig-2", "rig-3"):
-        app_client.put(f"/api/v1/rigs/{name}", json={})
+        r = app_client.put(f"/api/v1/rigs/{name}", json={})
+        assert r.status_code in (200, 201), r.text
     with transaction(factory) as s:
         job = s.scalar(select(Job))
         template = runs_svc.queue(s, job_id=job.id, rig_name="sim-1", control_rate_hz=500.0)
@@ -92,6 +117,7 @@ def fill_archive(url: str, n_runs: int) -> None:
         # fresh planner statistics, as a long-lived archive has
         conn.execute(text("ANALYZE"))
     engine.dispose()
+    return token
 
 
 def bench_list(client: TestClient, n_requests: int) -> dict[str, Any]:
@@ -155,10 +181,10 @@ def bench_profile(client: TestClient, reps: int = 10) -> dict[str, Any]:
 
 def run_backend(kind: str, url: str, n_runs: int, n_requests: int) -> dict[str, Any]:
     t = time.perf_counter()
-    fill_archive(url, n_runs)
+    token = fill_archive(url, n_runs)
     fill_s = time.perf_counter() - t
     app = create_app(Settings(database_url=url))
-    with TestClient(app) as client:
+    with _client(app, token) as client:
         listing = bench_list(client, n_requests)
         profile = bench_profile(client)
     return {"backend": kind, "runs": n_runs, "fill_s": fill_s, "list": listing,
