@@ -25,7 +25,8 @@ class Settings(BaseSettings):
         description="SQLAlchemy URL: SQLite for one machine, postgresql+psycopg://... for a lab",
     )
     secret_key: str | None = Field(
-        None, description="signs sessions and tokens; required for a non-loopback bind"
+        None, description="the deployment's secret; required for a non-loopback bind, so that "
+        "a service reachable from the network is one somebody configured on purpose"
     )
     admin_password: str | None = Field(
         None, description="password of the first admin; else one is generated and printed once"
@@ -55,6 +56,16 @@ class Settings(BaseSettings):
     login_token_hours: float = Field(
         12.0, gt=0, le=24 * 30, description="lifetime of a token from POST /auth/token"
     )
+
+    @field_validator("secret_key", "admin_password", "dask_scheduler", "spool_dir",
+                     mode="before")
+    @classmethod
+    def _empty_is_unset(cls, v: object) -> object:
+        # `VALVERIG_ADMIN_PASSWORD=${UNSET_VAR}` in a compose file or a unit yields "": an
+        # empty secret is no secret, and an empty path or address means "not configured"
+        if isinstance(v, str) and not v.strip():
+            return None
+        return v
 
     @field_validator("cors_origins", mode="before")
     @classmethod
@@ -93,7 +104,9 @@ class Settings(BaseSettings):
 
 
 def is_loopback(host: str) -> bool:
-    if host in ("localhost", ""):
+    """Whether a bind address (or a request's host) is loopback only. The empty host is
+    not: uvicorn binds it to every interface."""
+    if host == "localhost":
         return True
     try:
         return ipaddress.ip_address(host).is_loopback

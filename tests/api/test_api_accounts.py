@@ -133,3 +133,35 @@ def test_the_audit_log_is_append_only(client, db):
         with pytest.raises(Exception, match="append-only"), db.engine.begin() as conn:
             conn.execute(text(stmt))
     assert client.get(A).json()["items"][0]["actor"] == "test-admin"
+
+
+def test_a_token_for_another_user_defaults_to_their_role(client, technician_client):
+    for user, role in (("test-viewer", "viewer"), ("test-technician", "technician")):
+        r = client.post(T, json={"name": "ci", "user": user})
+        assert r.status_code == 201, r.text
+        assert r.json()["user"] == user and r.json()["role"] == role
+    # a technician's own token, no role named: technician
+    r = technician_client.post(T, json={"name": "mine"})
+    assert r.status_code == 201 and r.json()["role"] == "technician"
+
+
+def test_signing_out_with_a_bearer_token_records_nothing(client):
+    before = client.get(A, params={"action": "sign_out_session"}).json()["total"]
+    assert client.delete("/api/v1/auth/session").status_code == 204
+    assert client.get(A, params={"action": "sign_out_session"}).json()["total"] == before
+
+
+def test_no_run_through_a_job_whose_device_or_profile_is_retired(technician_client, client):
+    ids = demo_ids(technician_client)
+    job = f"/api/v1/jobs/{ids['job']}/runs"
+    profile = technician_client.get(f"/api/v1/jobs/{ids['job']}").json()["profile_id"]
+    for kind, key in (("devices", ids["device"]), ("profiles", profile)):
+        assert technician_client.post(f"/api/v1/{kind}/{key}/retire", json={}
+                                      ).status_code == 200
+        r = technician_client.post(job, json={})
+        assert r.status_code == 422, r.text
+        d = r.json()["detail"][0]
+        assert d["type"] == "retired" and "retired" in d["msg"] and kind[:-1] in d["msg"]
+        assert technician_client.post(f"/api/v1/{kind}/{key}/retire",
+                                      json={"retired": False}).status_code == 200
+    assert technician_client.post(job, json={}).status_code == 202

@@ -228,8 +228,8 @@ def test_login_throttling(app, api_tokens, clock):
     assert r.json()["detail"][0]["type"] == "throttled"
     # the user is throttled from everywhere, even with the right password...
     assert login(other_place, "test-viewer").status_code == 429
-    # ...and the address for every user; other users elsewhere are not affected
-    assert login(attacker, "test-technician").status_code == 429
+    # ...and other users are not, from that address either (colleagues behind one NAT)
+    assert login(attacker, "test-technician").status_code == 200
     assert login(other_place, "test-technician").status_code == 200
     # each further failure doubles the wait
     clock.advance(seconds=1)
@@ -252,6 +252,25 @@ def test_login_throttling(app, api_tokens, clock):
     # failures older than the window count no more
     clock.advance(minutes=16)
     assert login(attacker, "test-admin").status_code == 200
+
+
+def test_password_spraying_throttles_the_address(app, api_tokens, clock):
+    sprayer = make_client(app, client=("203.0.113.9", 40000))
+    elsewhere = make_client(app, client=("198.51.100.3", 40000))
+    for name in ("ann", "bob", "cid", "dan", "test-viewer"):
+        assert login(sprayer, name, "guess").status_code == 401
+    # five failures over several names: the address is throttled, for every user...
+    r = login(sprayer, "test-technician")
+    assert r.status_code == 429 and r.headers["retry-after"] == "1"
+    # ...and nobody elsewhere is; none of the sprayed names has five failures
+    assert login(elsewhere, "test-technician").status_code == 200
+    assert login(elsewhere, "test-viewer").status_code == 200
+    clock.advance(seconds=1)
+    assert login(sprayer, "eve", "guess").status_code == 401
+    r = login(sprayer, "test-technician")
+    assert r.status_code == 429 and r.headers["retry-after"] == "2"
+    clock.advance(minutes=16)
+    assert login(sprayer, "test-technician").status_code == 200
 
 
 def test_browser_sign_in_is_throttled_too(app, api_tokens, clock):

@@ -95,3 +95,72 @@ def test_first_start_uses_the_admin_password_setting(db_url, capsys):
     assert "VALVERIG_ADMIN_PASSWORD" in out and "from the environment" not in out
     assert accounts.sign_in(_factory(db_url), username="admin",
                             password="from the environment", address="::1", now=utcnow()) == 1
+
+
+def test_token_commands_refuse_bad_input_in_one_line(db_url):
+    runner = CliRunner()
+    assert runner.invoke(cli, ["user", "add", "dee", "--role", "viewer", "--password-stdin"],
+                         input="a good password\n").exit_code == 0
+    for args in (["token", "revoke", "99999999999999999999"],
+                 ["token", "revoke", "0"],
+                 ["token", "create", "--user", "dee", "--name", " "],
+                 ["token", "create", "--user", "nobody", "--name", "x"],
+                 ["token", "create", "--user", "dee", "--name", "x", "--role", "admin"]):
+        r = runner.invoke(cli, args)
+        assert r.exit_code == 2, (args, r.output)
+        assert len(r.stderr.strip().splitlines()) == 1, (args, r.stderr)
+        assert "Traceback" not in r.output
+    with _factory(db_url).begin() as s:
+        s.execute(User.__table__.update().where(User.name == "dee").values(disabled=True))
+    r = runner.invoke(cli, ["token", "create", "--user", "dee", "--name", "x"])
+    assert r.exit_code == 2 and "disabled" in r.stderr
+
+
+def test_a_bad_admin_password_setting_is_one_line(db_url, capsys):
+    import typer
+
+    from valverig.commands.accounts import create_first_admin
+    from valverig.commands.service import prepare_database
+
+    settings = Settings(database_url=db_url, admin_password="short")
+    prepare_database(settings, seed=False)
+    with pytest.raises(typer.Exit) as exc:
+        create_first_admin(settings)
+    assert exc.value.exit_code == 2
+    err = capsys.readouterr().err
+    assert "VALVERIG_ADMIN_PASSWORD" in err and "8 characters" in err
+    with _factory(db_url)() as s:
+        assert s.scalar(select(User.id)) is None
+    # an empty value is no password: one is generated
+    blank = Settings(database_url=db_url, admin_password="")
+    assert blank.admin_password is None
+    create_first_admin(blank)
+    assert "shown only this once" in capsys.readouterr().out
+
+
+def test_bad_settings_and_bad_options_are_one_line(db_url, monkeypatch):
+    runner = CliRunner()
+    for var, value, expected in (("VALVERIG_CORS_ORIGINS", "*", "VALVERIG_CORS_ORIGINS"),
+                                 ("VALVERIG_CONTROL_RATE_HZ", "abc",
+                                  "VALVERIG_CONTROL_RATE_HZ")):
+        monkeypatch.setenv(var, value)
+        get_settings.cache_clear()
+        r = runner.invoke(cli, ["user", "list"])
+        assert r.exit_code == 2, r.output
+        assert r.stderr.strip().splitlines() == [r.stderr.strip()] and expected in r.stderr
+        monkeypatch.delenv(var)
+    get_settings.cache_clear()
+    r = runner.invoke(cli, ["simulate", "--cycles", "0"])
+    assert r.exit_code == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert "--cycles" in r.stderr and "╭" not in r.stderr
+
+
+def test_serve_refuses_an_all_interfaces_bind_without_a_secret(db_url, monkeypatch):
+    from valverig.config import is_loopback
+
+    monkeypatch.delenv("VALVERIG_SECRET_KEY", raising=False)
+    get_settings.cache_clear()
+    assert not is_loopback("") and not is_loopback("0.0.0.0") and is_loopback("::1")
+    for host in ("", "0.0.0.0"):
+        r = CliRunner().invoke(cli, ["serve", "--host", host, "--no-worker"])
+        assert r.exit_code == 2 and "VALVERIG_SECRET_KEY" in r.stderr

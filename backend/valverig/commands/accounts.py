@@ -121,7 +121,8 @@ def token_create(
 
 
 @token_app.command("revoke")
-def token_revoke(token_id: int = typer.Argument(..., help="the token's id")) -> None:
+def token_revoke(token_id: int = typer.Argument(..., min=1, max=2**31 - 1,
+                                                help="the token's id")) -> None:
     """Revoke a token: refused from the next request on."""
     from valverig.db import accounts, audit
     from valverig.db.models import utcnow
@@ -138,9 +139,17 @@ def create_first_admin(settings: Settings) -> None:
     """With no user at all: create ``admin``, with VALVERIG_ADMIN_PASSWORD or a generated
     password printed once here (to the console, never to the log)."""
     from valverig.db import accounts, audit
+    from valverig.db.errors import ServiceError
     from valverig.db.models import utcnow
     from valverig.db.session import make_engine, make_sessionmaker, transaction
 
+    if settings.admin_password is not None:
+        from valverig.auth import passwords
+
+        problem = passwords.password_problem(settings.admin_password)
+        if problem:
+            typer.echo(f"valverig: VALVERIG_ADMIN_PASSWORD: {problem}", err=True)
+            raise typer.Exit(2)
     engine = make_engine(settings.database_url)
     try:
         with transaction(make_sessionmaker(engine)) as s:
@@ -154,6 +163,9 @@ def create_first_admin(settings: Settings) -> None:
                          action="create_user", target_type="users", target_id=user.id,
                          client_address=None, at=now,
                          details={"name": user.name, "role": "admin", "first_start": True})
+    except ServiceError as err:
+        typer.echo(f"valverig: the first admin: {err}", err=True)
+        raise typer.Exit(2) from err
     finally:
         engine.dispose()
     if generated is None:

@@ -155,6 +155,11 @@ def create_token(session: Session, *, user: User, name: str, role: str, expires_
                  ) -> tuple[ApiToken, str]:
     """A new token for ``user``; returns the row and the token (shown once, never stored)."""
     _check_role(role)
+    if not name.strip() or len(name) > 200:
+        raise InvalidError([Issue(("name",), "a token's name is 1 to 200 characters, "
+                                  "not blank")])
+    if user.disabled:
+        raise InvalidError([Issue(("user",), f"the user {user.name!r} is disabled")])
     if not at_least(user.role, role):
         raise InvalidError([Issue(("role",), f"a token of {user.name!r} can be at most "
                                   f"{user.role}")])
@@ -174,12 +179,13 @@ def mint_token(session: Session, *, creator: Principal, name: str, role: str | N
                expires_days: float, now: datetime, user_name: str | None = None
                ) -> tuple[ApiToken, str]:
     """A token created through the API: for the creator, or (admins) for another user; its
-    role at most the creator's effective role (a token cannot mint a stronger token)."""
-    role = role or creator.role
-    _check_role(role)
-    if not at_least(creator.role, role):
-        raise ForbiddenError([Issue(("role",), f"you act as {creator.role}: a token you "
-                                    f"create can be at most {creator.role}")])
+    role at most the creator's effective role (a token cannot mint a stronger token) and
+    the owner's; without a role, the lower of the two."""
+    if role is not None:
+        _check_role(role)
+        if not at_least(creator.role, role):
+            raise ForbiddenError([Issue(("role",), f"you act as {creator.role}: a token you "
+                                        f"create can be at most {creator.role}")])
     if user_name is not None and user_name != creator.name:
         if not at_least(creator.role, "admin"):
             raise ForbiddenError([Issue(("user",), "only an admin creates tokens for "
@@ -188,6 +194,8 @@ def mint_token(session: Session, *, creator: Principal, name: str, role: str | N
     else:
         assert creator.user_id is not None
         user = get_user(session, creator.user_id)
+    if role is None:
+        role = user.role if at_least(creator.role, user.role) else creator.role
     if user.disabled:
         raise InvalidError([Issue(("user",), f"the user {user.name!r} is disabled")])
     return create_token(session, user=user, name=name, role=role, kind="api",
@@ -313,7 +321,10 @@ def _begin_attempt(session: Session, *, username: str, address: str, now: dateti
         LoginAttempt.at > window_start))
     by_user = _failures_since(session, LoginAttempt.username == username,
                               max(window_start, last_success or window_start))
-    by_address = _failures_since(session, LoginAttempt.address == address, window_start)
+    from_address = session.execute(select(LoginAttempt.at, LoginAttempt.username).where(
+        LoginAttempt.address == address, LoginAttempt.success.is_(False),
+        LoginAttempt.at > window_start)).all()
+    by_address = throttle.address_failures([(at, name) for at, name in from_address])
     wait = max(throttle.retry_after_s(by_user, now), throttle.retry_after_s(by_address, now))
     if wait > 0:
         header = throttle.retry_after_header(wait)

@@ -170,6 +170,14 @@ def queue(session: Session, *, job_id: int, rig_name: str | None, control_rate_h
     job = jobs_svc.get(session, job_id)
     if job.retired:
         raise InvalidError([Issue(("job_id",), f"job {job_id} is retired")], where="path")
+    # retired means out of service: no new run through an old job either
+    for kind, model, key in (("profile", Profile, job.profile_id),
+                             ("device", Device, job.device_id)):
+        ref = session.get(model, key)
+        if ref is not None and ref.retired:
+            raise InvalidError([Issue(("job_id",), f"job {job_id} uses {kind} {key}, which is "
+                                      f"retired (restore it, or edit the job)")],
+                               where="path", type="retired")
     rig = _pick_rig(session, rig_name)
     snapshot, duration = build_snapshot(session, job=job, rig=rig,
                                         control_rate_hz=control_rate_hz)

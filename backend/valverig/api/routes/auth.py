@@ -105,6 +105,10 @@ def sign_out_session(request: Request, session: SessionDep,
         ctx = audit_trail.pending(request)
         if ctx is not None:
             ctx.target("sessions", principal.session_id)
+    else:  # a bearer token has no session: nothing changed, nothing to record
+        ctx = audit_trail.pending(request)
+        if ctx is not None:
+            ctx.done = True
     response = Response(status_code=status.HTTP_204_NO_CONTENT)
     clear_session_cookies(response, request)
     return response
