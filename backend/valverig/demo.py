@@ -11,9 +11,10 @@ import logging
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
+from valverig.auth.principal import SYSTEM
 from valverig.criteria import Criteria
-from valverig.db import devices, jobs, profiles, rigs
-from valverig.db.models import Device, Job, Profile, Rig
+from valverig.db import audit, devices, jobs, profiles, rigs
+from valverig.db.models import Device, Job, Profile, Rig, utcnow
 from valverig.physics.parameters import PositionerParameters, RigParameters
 from valverig.physics.profiles import builtin_names, builtin_profile
 from valverig.physics.sequence import default_sequence, parse_sequence
@@ -57,6 +58,10 @@ DEMO_CRITERIA = Criteria.model_validate({
     "stroke_time_s": {"min": 8.0, "max": 14.0},
     "final_position_error_deg": {"max": 1.0},
 })
+
+
+# the first word of each entry seed() returns -> the audit trail's target type
+_SEEDED_TYPES = {"rig": "rigs", "built-in": "profiles", "device": "devices", "demo": "jobs"}
 
 
 def _empty(session: Session, model: type) -> bool:
@@ -110,6 +115,11 @@ def seed(session: Session) -> list[str]:
                             sequence=parse_sequence(seq), criteria=crit,
                             controller_overrides={})
             done.append("demo jobs")
+    now = utcnow()
     for what in done:
         log.info("seeded %s", what)
+        # the demo data is a write like any other: the audit trail says who made it
+        audit.record(session, actor=SYSTEM, action="seed_demo_data",
+                     target_type=_SEEDED_TYPES[what.split()[0]], target_id=None,
+                     client_address=None, at=now, details={"seeded": what})
     return done

@@ -90,7 +90,8 @@ def test_every_write_is_in_the_audit_log(client, technician_client, viewer_clien
     since = create["at"]
     assert client.get(A, params={"since": since, "action": "replace_device"}
                       ).json()["total"] == 1
-    assert client.get(A, params={"until": since, "target_type": "devices"}).json()["total"] == 0
+    assert client.get(A, params={"until": since, "target_type": "devices",
+                                 "user": "test-technician"}).json()["total"] == 0
     paged = client.get(A, params={"limit": 1, "offset": 1}).json()
     assert len(paged["items"]) == 1 and paged["total"] >= 2
     assert client.get(A, params={"since": "2020-01-01T00:00:00"}).status_code == 422
@@ -165,3 +166,9 @@ def test_no_run_through_a_job_whose_device_or_profile_is_retired(technician_clie
         assert technician_client.post(f"/api/v1/{kind}/{key}/retire",
                                       json={"retired": False}).status_code == 200
     assert technician_client.post(job, json={}).status_code == 202
+
+
+def test_the_demo_data_is_in_the_audit_log(client):
+    rows = client.get(A, params={"action": "seed_demo_data"}).json()["items"]
+    assert {r["target_type"] for r in rows} == {"rigs", "profiles", "devices", "jobs"}
+    assert all(r["actor"] == "system" and r["via"] == "system" for r in rows)

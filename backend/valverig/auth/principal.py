@@ -25,3 +25,7 @@ class Principal:
     via: Via
     token_id: int | None = None
     session_id: int | None = None
+
+
+# the service itself: first-start writes (the first admin, the demo data) are recorded as it
+SYSTEM = Principal(user_id=None, name="system", role="admin", user_role="admin", via="system")

@@ -16,7 +16,7 @@ from datetime import timedelta
 import typer
 from sqlalchemy.orm import Session
 
-from valverig.auth.principal import Principal
+from valverig.auth.principal import SYSTEM, Principal
 from valverig.auth.roles import ROLES
 from valverig.config import Settings, get_settings
 
@@ -158,8 +158,7 @@ def create_first_admin(settings: Settings) -> None:
             if created is None:
                 return
             user, generated = created
-            audit.record(s, actor=Principal(user_id=None, name="system", role="admin",
-                                            user_role="admin", via="system"),
+            audit.record(s, actor=SYSTEM,
                          action="create_user", target_type="users", target_id=user.id,
                          client_address=None, at=now,
                          details={"name": user.name, "role": "admin", "first_start": True})
