@@ -16,6 +16,8 @@ scales with k (:func:`max_relief_gain`).
 
 Pre-charge (sec. 8.6): the pump fills the node from 0 bar g to P*; depressurise (sec. 8.7):
 pump unloaded, the de-energised relief valve as an orifice q = Q_rv,max sqrt(P/10 bar).
+Closed-end reversal (sec. 8.2 step 7): the new chamber joins the node, then the pump charges
+it to the new run's Pstat. Heat (sec. 4.7): all inflow leaves through the relief valve at P_n.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from .kinematics import opening_to_alpha_rad, tau_m
 from .linear import (
     DESIGN_PRESSURE_PA,
     active_area_m2,
+    chamber_volumes_m3,
     gas_compliance_array,
     node_compliance,
     node_oil_volume_m3,
@@ -41,7 +44,7 @@ from .linear import (
     relief_omega_n,
     routh_limit_k_over_c,
 )
-from .parameters import RigParameters
+from .parameters import ControllerSettings, RigParameters
 from .profiles import TorqueProfile, builtin_profile
 from .units import BAR, L_MIN, LITRE, P_ATM_PA
 
@@ -313,3 +316,141 @@ def depressurise_time(rig: RigParameters | None = None, from_pa: float = 152.5 *
     knee = p0 - P_ATM_PA  # gauge pressure where the gas bottoms out
     pts = sorted({to_pa, from_pa, *([knee] if to_pa < knee < from_pa else [])})
     return float(sum(quad(integrand, a, b, limit=200)[0] for a, b in itertools.pairwise(pts)))
+
+
+@dataclass(frozen=True)
+class ClosedEndReversal:
+    """The reversal at the closed end between a closing and an opening run (sec. 8.2 step 7):
+    the new run's Pstat is higher, so there is no R1; switch after R0, join, charge."""
+
+    switch_pressure_bar: float  # P_n at the end of the closing run (cap)
+    joined_pressure_bar: float  # P_n once the annulus (at tank pressure) has joined the node
+    joined_torque_nm: float  # signed rig torque on the annulus at that pressure
+    target_pressure_bar: float  # Pstat of the opening run at α_c
+    charge_volume_l: float  # ∫ c dP from the joined to the target pressure
+    charge_time_s: float  # charge volume / Qpump (relief shut below P* - Qpump/k)
+    hold_time_s: float  # R0 + distributor transit + charge: the shortest closed-end hold
+
+    def as_dict(self) -> dict:
+        return {k: float(v) for k, v in asdict(self).items()}
+
+
+def closed_end_reversal(rig: RigParameters | None = None, profile: TorqueProfile | None = None,
+                        settings: ControllerSettings | None = None) -> ClosedEndReversal:
+    """The closed-end reversal of sec. 8.2 step 7 for ``profile`` (default paper-nominal):
+
+        P_end  = ETC/(τ(α_c) A_cap),   P_new = BTO/(τ(α_c) A_ann)          (eq. (4))
+        join:  P_j = c_node P_end/(c_node + V_ann/Eb)   (annulus from tank, c_node = V_node/Eb
+               + c_gas(P_end), the plant's distributor law)
+        t_hold = R0 + transit + ∫_{P_j}^{P_new} c dP / Qpump   (oil: annulus at α_c + V_node)
+
+    The pump's flow into the isolated node during the transit is left out, so the hold is an
+    upper estimate by at most the transit. 74.7 → 73.6 → 152.5 bar, 0.74 s, 1.09 s nominal.
+    """
+    rig = rig or RigParameters()
+    profile = profile or builtin_profile("paper-nominal")
+    settings = settings or ControllerSettings()
+    s_m = profile_scale(profile, rig)
+    alpha_c = -0.5 * math.radians(profile.run_deg)
+    tau_c = float(tau_m(alpha_c, rig.crank_radius_m, rig.pivot_x_m, rig.pivot_y_m))
+    p_end = float(profile.torque_nm(0.0, -1)) / (tau_c * rig.cap_area_m2)
+    p_new = float(profile.torque_nm(0.0, +1)) / (tau_c * rig.annulus_area_m2)
+    if not p_new > p_end:
+        raise ValueError("the opening run starts below the closing run's end pressure: the "
+                         "reversal lowers P_n (R1) instead of charging")
+    v_ann = float(chamber_volumes_m3(alpha_c, rig)[1])
+    c_node = float(node_compliance(p_end, rig, rig.node_volume_l * LITRE, s_m))
+    p_join = c_node * p_end / (c_node + v_ann / rig.bulk_modulus_pa)
+    oil = float(node_oil_volume_m3(rig, alpha_c, +1))
+    vol = node_volume_to_pressure(p_join, p_new, rig, oil, s_m)
+    t_charge = vol / (rig.pump_flow_l_min * L_MIN)
+    return ClosedEndReversal(
+        switch_pressure_bar=p_end / BAR,
+        joined_pressure_bar=p_join / BAR,
+        joined_torque_nm=-tau_c * rig.annulus_area_m2 * p_join,
+        target_pressure_bar=p_new / BAR,
+        charge_volume_l=vol / LITRE,
+        charge_time_s=t_charge,
+        hold_time_s=settings.reversal_hold_s + rig.distributor_transit_s + t_charge,
+    )
+
+
+def relief_heat_w(pressure_pa: float | np.ndarray, rig: RigParameters,
+                  rod_flow_m3_s: float | np.ndarray = 0.0) -> np.ndarray:
+    """Heat [W] of the relief valve when the pump's flow and ``rod_flow_m3_s`` [m^3/s] (the
+    active chamber's displacement) all leave through it at ``pressure_pa`` [Pa] (sec. 4.7)."""
+    return np.asarray(pressure_pa, dtype=float) * (rig.pump_flow_l_min * L_MIN
+                                                   + np.asarray(rod_flow_m3_s, dtype=float))
+
+
+@dataclass(frozen=True)
+class StrokeHeat:
+    """Relief-valve heat over the nominal stroke of sec. 8.6 (quasi-static, P_n = P*)."""
+
+    duration_s: float
+    pump_energy_j: float  # ∫ P_n Qpump dt
+    braking_energy_j: float  # ∫ P_n A τ ω dt = ∫ Mref ω dt over both ramps
+    released_energy_j: float  # -∫ P_n c dP_n: what the node's gas and oil give back
+
+    @property
+    def mean_w(self) -> float:
+        return (self.pump_energy_j + self.braking_energy_j + self.released_energy_j) \
+            / self.duration_s
+
+    def as_dict(self) -> dict:
+        d = {k: float(v) for k, v in asdict(self).items()}
+        d["mean_w"] = self.mean_w
+        return d
+
+
+def stroke_heat(rig: RigParameters | None = None, profile: TorqueProfile | None = None,
+                omega_ramp_rad_s: float = NOMINAL_RAMP_RAD_S,
+                settings: ControllerSettings | None = None, *, start_hold_s: float = 1.0,
+                open_hold_s: float = 2.0, n: int = 9001) -> StrokeHeat:
+    """Heat of the relief valve over one nominal stroke (sec. 8.6: hold closed, open, hold and
+    reverse, close), with every inflow leaving through it at P_n (sec. 4.7):
+
+        q_d = Qpump + A τ ω - c(P_n) dP_n/dt,     heat = ∫ P_n q_d dt
+
+    P_n follows P* = Pstat (eq. (4); the profile is assumed above P_floor, as the nominal one
+    is): BTO's Pstat in the start hold; the opening ramp; in the open hold R0 at the end
+    pressure, R1 a linear ramp to the closing run's Pstat in ``settings.reversal_ramp_s``,
+    then the cap at that pressure; the closing ramp. c(P) is eq. (6) with the active chamber
+    plus V_node. The pressure the node sheds in R1 leaves as heat whatever its timing (the
+    relief's 40 L/min limit only delays it); the cap's oil compression at the switch is left
+    out (tens of joules). 1.5 kW mean for the defaults.
+    """
+    rig = rig or RigParameters()
+    profile = profile or builtin_profile("paper-nominal")
+    settings = settings or ControllerSettings()
+    if not (omega_ramp_rad_s > 0 and math.isfinite(omega_ramp_rad_s)):
+        raise ValueError(f"omega_ramp_rad_s must be positive, got {omega_ramp_rad_s!r}")
+    s_m = profile_scale(profile, rig)
+    Q = rig.pump_flow_l_min * L_MIN
+    t_ramp = math.radians(profile.run_deg) / omega_ramp_rad_s
+    pump = braking = released = 0.0
+    ends: dict[int, tuple[float, float]] = {}
+    for d in (+1, -1):
+        st = static_pressure_and_slope(profile, rig, d, n)
+        a, P = st["alpha_rad"], st["pressure_pa"]
+        A = active_area_m2(d, rig)
+        c = node_compliance(P, rig, node_oil_volume_m3(rig, a, d), s_m)
+        pump += float(np.trapezoid(P * Q, a)) / omega_ramp_rad_s
+        braking += float(np.trapezoid(P * A * st["tau_m"], a))
+        # stored along the run in time order: α rises when opening, falls when closing
+        released -= d * float(np.trapezoid(P * c * st["dpressure_dalpha_pa_rad"], a))
+        ends[d] = (float(P[0]), float(P[-1]))  # at α_c, at α_o
+    p_start, p_open = ends[+1]
+    p_new = ends[-1][1]
+    if not p_new < p_open:
+        raise ValueError("the closing run starts above the opening run's end pressure")
+    r0, r1 = settings.reversal_hold_s, settings.reversal_ramp_s
+    if open_hold_s < r0 + r1:
+        raise ValueError("open_hold_s must cover the reversal's R0 and R1")
+    pump += Q * (p_start * start_hold_s + p_open * r0 + 0.5 * (p_open + p_new) * r1
+                 + p_new * (open_hold_s - r0 - r1))
+    oil_o = float(node_oil_volume_m3(rig, 0.5 * math.radians(profile.run_deg), +1))
+    released += quad(lambda P: P * float(node_compliance(P, rig, oil_o, s_m)), p_new, p_open,
+                     limit=200)[0]
+    return StrokeHeat(duration_s=start_hold_s + open_hold_s + 2.0 * t_ramp,
+                      pump_energy_j=pump, braking_energy_j=braking, released_energy_j=released)

@@ -67,3 +67,9 @@ def slip_torque(w: float, T_k: float, smooth: bool, w_r: float) -> float:
     if w < 0.0:
         return -T_k
     return 0.0
+
+
+STRIBECK_SPEED_M_S = 1e-3
+"""v_St of the prismatic elements and seals [m/s] (physics.md sec. 9)."""
+STRIBECK_SPEED_RAD_S = 5e-3
+"""v_St of the revolute joints, rotational [rad/s] (physics.md sec. 9)."""

@@ -40,6 +40,8 @@ FIG10_POLE = complex(-27.9, 36.3)
 """The point marked on the paper's Fig. 10 root locus [rad/s] (physics.md sec. 1.4)."""
 FIG10_OMEGA_N = 2.0 * math.pi * 12.0
 """ωn of the servo-relief valve assumed by the Fig. 10 fit: 12 Hz [rad/s]."""
+FIG10_GAIN = 3.78e-9
+"""The gain printed at Fig. 10's marked point; the paper gives no unit (physics.md 1.4, 4.5)."""
 DESIGN_PRESSURE_PA = 150.0 * BAR
 """P_design: the operating pressure assigned to Fig. 10 (physics.md sec. 4.5) [Pa]."""
 FILTER_ZETA = 0.707

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .friction import STRIBECK_SPEED_M_S, STRIBECK_SPEED_RAD_S
 from .parameters import ControllerSettings, PositionerParameters, RigParameters
 from .profiles import TorqueProfile
 from .units import BAR, DEG, L_MIN, LITRE, P_ATM_PA
@@ -151,7 +152,7 @@ def build_record(
     r["r_j_r"] = rig.joint_radius_m
     r["seal_k"], r["seal_s"] = rig.seal_friction_kinetic_n, rig.seal_friction_static_n
     r["seal_visc"] = rig.seal_viscous_n_s_m
-    r["v_st"], r["w_st"] = 1e-3, 5e-3
+    r["v_st"], r["w_st"] = STRIBECK_SPEED_M_S, STRIBECK_SPEED_RAD_S
     r["noise"] = rig.torque_noise_nm if options.noise else 0.0
     r["enc_q"] = 2 * math.pi / rig.encoder_counts if options.quantisation else 0.0
     # positioner under test
