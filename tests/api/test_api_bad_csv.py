@@ -37,14 +37,16 @@ EXPECTED: dict[str, tuple[int, str, tuple[int | None, str | None] | None]] = {
     "only_header.csv": (422, "needs at least 2 points, got 0", None),
     "empty.csv": (422, "the CSV is empty", None),
     "blank_lines_only.csv": (422, "the CSV is empty", None),
-    "too_many_rows.csv": (413, "10001 data rows, more than the limit of 10000", None),
+    "too_many_rows.csv": (413, "has 10001 points (rows with an opening_torque_nm value), "
+                          "more than the limit of 10000 points per run", None),
     "non_utf8.csv": (422, "not UTF-8", None),
     "non_utf8_header_only.csv": (422, "not UTF-8", None),
     "very_long_line.csv": (422, "field larger than field limit", None),
     "very_long_header.csv": (422, "field larger than field limit", None),
     "extra_columns.csv": (422, "the header must be", (1, None)),
     "extra_cell_in_a_row.csv": (422, "expected 3 cells, got 4", (9, None)),
-    "empty_cell.csv": (422, "'' is not a number", (4, "opening_torque_nm")),
+    # an empty torque cell is "no point of that run here"; both empty is an error
+    "empty_cell.csv": (422, "both torque cells", (4, "opening_torque_nm")),
     "missing_cell.csv": (422, "expected 3 cells, got 2", (5, None)),
     "quoted_text_cells.csv": (422, "'abc' is not a number", (2, "opening_torque_nm")),
     "unterminated_quote.csv": (422, "expected 3 cells", (2, None)),

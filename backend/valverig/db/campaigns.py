@@ -19,7 +19,7 @@ from sqlalchemy.orm import Session, undefer
 from valverig.physics import campaign as pc
 from valverig.physics.errors import Issue, PhysicsError, ReachError, SequenceError
 from valverig.physics.parameters import ControllerSettings, PositionerParameters, RigParameters
-from valverig.physics.profiles import BUILTIN_SCALES, builtin_profile, check_reach, pressure_needs
+from valverig.physics.profiles import BUILTIN_SCALES, builtin_profile, check_reach, fmt_number
 from valverig.version import SOFTWARE_VERSION
 
 from . import profiles as profiles_svc
@@ -155,12 +155,21 @@ def create(session: Session, *, name: str, description: str = "", profile_id: in
     try:
         check_reach(profile, rig)
     except ReachError as err:
-        worst = max(pressure_needs(profile, rig), key=lambda n: n.pressure_bar)
-        raise InvalidError(
-            [Issue(("rig_parameters", "pressure_limit_bar"),
-                   f"the rig cannot reach the profile: it needs {worst.pressure_bar:.1f} bar, "
-                   f"the limit is {rig.pressure_limit_bar:g} bar ({i.reason})")
-             for i in err.issues], type="rig_cannot_reach") from err
+        # None: no pressure reaches it (a dead centre of the rig inside the run, or a need
+        # beyond floating point); the reason then says why
+        needed = getattr(err, "pressure_needed_bar", None)
+        issues = []
+        for i in err.issues:
+            if needed is not None:
+                issues.append(Issue(("rig_parameters", "pressure_limit_bar"),
+                                    f"the rig cannot reach the profile: it needs "
+                                    f"{fmt_number(needed, 1)} bar, the limit is "
+                                    f"{rig.pressure_limit_bar:g} bar ({i.reason})"))
+            else:
+                field = "pivot_y_m" if i.loc == ("rig", "pivot_y_m") else "pressure_limit_bar"
+                issues.append(Issue(("rig_parameters", field),
+                                    f"the rig cannot reach the profile: {i.reason}"))
+        raise InvalidError(issues, type="rig_cannot_reach") from err
     try:
         seq = pc.normalise_sequence(sequence or [{"type": "stroke"}])
         from valverig.physics.sequence import expand, parse_sequence

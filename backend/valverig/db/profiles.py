@@ -12,11 +12,13 @@ from sqlalchemy.orm import Session, undefer
 
 from valverig.physics.errors import Issue, ProfileError
 from valverig.physics.profiles import (
+    MAX_CSV_ROWS,
     MAX_POINTS,
     Curve,
     TorqueProfile,
     make_profile,
-    parse_profile_csv,
+    profile_from_csv_runs,
+    read_profile_csv,
 )
 
 from . import tracecodec
@@ -59,21 +61,31 @@ def build_profile(
 
 
 def build_profile_from_csv(
-    text: str, *, name: str, description: str = "", delimiter: str = ",", decimal: str = "."
+    text: str, *, name: str, description: str = "", valve_type: str = "ball",
+    delimiter: str = ",", decimal: str = "."
 ) -> TorqueProfile:
-    """The one CSV parser (physics), with the service's size limits in front of it."""
+    """The one CSV parser (physics), with the service's size limits in front of it: at most
+    :data:`MAX_CSV_BYTES`, at most :data:`MAX_CSV_ROWS` data rows (two runs of
+    :data:`MAX_POINTS` points on different angle grids) and :data:`MAX_POINTS` per run."""
     if len(text.encode("utf-8")) > MAX_CSV_BYTES:
         raise TooLargeError(f"the CSV is larger than {MAX_CSV_BYTES // 1024} KiB")
     rows = sum(1 for line in text.splitlines() if line.strip())
-    if rows - 1 > MAX_POINTS:
+    if rows - 1 > MAX_CSV_ROWS:
         raise TooLargeError([Issue((), f"the CSV has {rows - 1} data rows, more than the limit "
-                                   f"of {MAX_POINTS} points")])
+                                   f"of {MAX_CSV_ROWS} ({MAX_POINTS} points per run, the two "
+                                   "runs on different angles)")])
     # csv.reader refuses a lone CR inside a StringIO; editors show it as a line break, so
     # normalise line ends first (line numbers stay those an editor shows)
     text = text.replace("\r\n", "\n").replace("\r", "\n")
     try:
-        return parse_profile_csv(text, name, delimiter=delimiter, decimal=decimal,
-                                 description=description)
+        runs = read_profile_csv(text, delimiter=delimiter, decimal=decimal)
+        for run in ("opening", "closing"):
+            if runs.points(run) > MAX_POINTS:
+                raise TooLargeError([Issue(
+                    ("csv", f"{run}_torque_nm"),
+                    f"the {run} run has {runs.points(run)} points (rows with an {run}_torque_nm "
+                    f"value), more than the limit of {MAX_POINTS} points per run")])
+        return profile_from_csv_runs(runs, name, description=description, valve_type=valve_type)
     except ProfileError as err:
         raise InvalidError(err.issues, type="csv_error") from err
     except csv.Error as err:
@@ -101,7 +113,9 @@ def _new_row(profile: TorqueProfile, *, version: int, source: str) -> Profile:
     return Profile(
         name=profile.name, version=version, description=profile.description,
         valve_type=profile.valve_type, source=source, run_deg=profile.run_deg,
-        max_torque_nm=profile.max_torque_nm, six_points_nm=profile.six_points(),
+        max_torque_nm=profile.max_torque_nm,
+        # + 0.0: a -0.0 is stored as 0.0 (make_profile already normalises the curves)
+        six_points_nm={k: v + 0.0 for k, v in profile.six_points().items()},
         n_points_opening=len(profile.opening.angle_deg),
         n_points_closing=len(profile.closing.angle_deg),
         opening_data=_encode_curve(profile.opening), closing_data=_encode_curve(profile.closing),

@@ -14,7 +14,7 @@ from sqlalchemy.orm import Session, undefer
 from valverig.criteria import Criteria
 from valverig.physics.errors import Issue, ReachError
 from valverig.physics.parameters import ControllerSettings, PositionerParameters
-from valverig.physics.profiles import check_reach, pressure_needs
+from valverig.physics.profiles import check_reach
 from valverig.physics.sequence import NOMINAL_SPEED_DEG_S, RAMP, expand, parse_sequence
 from valverig.physics.sizing import DEFAULT_SAFETY_FACTOR, sizing_check
 from valverig.physics.stability import stability_check
@@ -118,11 +118,14 @@ def build_snapshot(session: Session, *, job: Job, rig: Rig, control_rate_hz: flo
     try:
         pressure_needed = check_reach(profile, rig_params)
     except ReachError as err:
-        worst = max(pressure_needs(profile, rig_params), key=lambda n: n.pressure_bar)
+        # the pressure the profile needs; None when no pressure reaches it (a dead centre of
+        # the rig inside the run, or a need beyond floating point): JSON has no infinity
+        needed = getattr(err, "pressure_needed_bar", None)
         raise InvalidError(
             [Issue(("rig",), f"rig {rig.name!r}: {i.reason}") for i in err.issues],
             type="rig_cannot_reach",
-            ctx={"rig": rig.name, "pressure_needed_bar": round(worst.pressure_bar, 1),
+            ctx={"rig": rig.name,
+                 "pressure_needed_bar": round(needed, 1) if needed is not None else None,
                  "pressure_limit_bar": rig_params.pressure_limit_bar},
         ) from err
     steps = parse_sequence(job.sequence)

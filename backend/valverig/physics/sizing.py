@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+from .profiles import fmt_number
+
 DEFAULT_SAFETY_FACTOR = 1.25
 POINTS = ("BTO", "RTO", "ETO", "BTC", "RTC", "ETC")
 
@@ -57,10 +59,11 @@ def sizing_check(six_points_nm: dict[str, float], *, rated_torque_nm: float,
         pts.append(SizingPoint(name, tq, req, rated_torque_nm / tq if tq > 0 else None, ok_r,
                                ok_m))
         if not ok_r:
-            reasons.append(f"{name} {tq:.0f} N·m × safety factor {safety_factor:g} = "
-                           f"{req:.0f} N·m exceeds the rated torque {rated_torque_nm:.0f} N·m")
+            reasons.append(f"{name} {fmt_number(tq)} N·m × safety factor {safety_factor:g} = "
+                           f"{fmt_number(req)} N·m exceeds the rated torque "
+                           f"{fmt_number(rated_torque_nm)} N·m")
         if not ok_m:
-            reasons.append(f"{name} {tq:.0f} N·m exceeds the maximum allowable torque "
-                           f"{max_allowable_torque_nm:.0f} N·m")
+            reasons.append(f"{name} {fmt_number(tq)} N·m exceeds the maximum allowable torque "
+                           f"{fmt_number(max_allowable_torque_nm)} N·m")
     return SizingResult(not reasons, safety_factor, rated_torque_nm, max_allowable_torque_nm,
                         pts, reasons)

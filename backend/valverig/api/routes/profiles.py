@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, Query, Request, Response, status
 from fastapi.responses import PlainTextResponse
+from pydantic import AfterValidator
 
 from valverig.api.audit_trail import AuditDep
 from valverig.api.deps import IdPath, IfMatchDep, OffsetQuery, SessionDep, etag
@@ -89,6 +90,14 @@ def create_profile(body: ProfileCreate, session: SessionDep, response: Response,
     return public(row, True)
 
 
+def _query_text(value: str) -> str:
+    """A text query parameter as the JSON bodies take text (StrictModel): trimmed, and
+    refused with a NUL character (PostgreSQL cannot store one; SQLite would keep it)."""
+    if "\x00" in value:
+        raise ValueError("must not contain a NUL character (U+0000)")
+    return value.strip()
+
+
 async def _csv_text(request: Request) -> str:
     ctype = request.headers.get("content-type", "")
     if ctype.startswith("multipart/form-data"):
@@ -126,21 +135,30 @@ def import_profile(
     response: Response,
     audit: AuditDep,
     text: Annotated[str, Depends(_csv_text)],
-    name: Annotated[str, Query(min_length=1, max_length=200)],
-    description: Annotated[str, Query(max_length=2000)] = "",
+    name: Annotated[str, Query(min_length=1, max_length=200), AfterValidator(_query_text)],
+    description: Annotated[str, Query(max_length=2000), AfterValidator(_query_text)] = "",
+    valve_type: Annotated[str, Query(min_length=1, max_length=64,
+                                     description="as in POST /profiles (default ball)"),
+                          AfterValidator(_query_text)] = "ball",
     delimiter: Annotated[str, Query(description="',' (default), ';', tab; or comma, "
                                     "semicolon, tab")] = ",",
     decimal: Annotated[str, Query(description="'.' (default) or ','")] = ".",
     new_version: Annotated[bool, Query(description="if the name exists, add a version")] = False,
 ) -> ProfilePublic:
     """A profile from CSV ``angle_deg,opening_torque_nm,closing_torque_nm`` (body text/csv or
-    multipart field ``file``), read by the one CSV parser of the physics package."""
+    multipart field ``file``), read by the one CSV parser of the physics package; ``name``,
+    ``description`` and ``valve_type`` are validated as in ``POST /profiles`` (trimmed, no
+    NUL character)."""
     if delimiter not in DELIMITERS:
         raise InvalidError([Issue(("delimiter",), "must be ',', ';' or a tab")], where="query")
     if decimal not in DECIMALS:
         raise InvalidError([Issue(("decimal",), "must be '.' or ','")], where="query")
-    profile = svc.build_profile_from_csv(text, name=name.strip(), description=description,
-                                         delimiter=DELIMITERS[delimiter],
+    if not name:
+        raise InvalidError([Issue(("name",), "must not be blank")], where="query")
+    if not valve_type:
+        raise InvalidError([Issue(("valve_type",), "must not be blank")], where="query")
+    profile = svc.build_profile_from_csv(text, name=name, description=description,
+                                         valve_type=valve_type, delimiter=DELIMITERS[delimiter],
                                          decimal=DECIMALS[decimal])
     latest = svc.latest_version(session, profile.name)
     if latest is not None and new_version:

@@ -13,7 +13,8 @@ Number = Annotated[float, Field(allow_inf_nan=False)]
 
 class CurveIn(StrictModel):
     angle_deg: list[Number] = Field(description="opening angles, strictly increasing from 0")
-    torque_nm: list[Number] = Field(description="torque magnitudes (>= 0) at those angles")
+    torque_nm: list[Number] = Field(
+        description="torque magnitudes (>= 0, at most 1e7 N·m) at those angles")
 
 
 class ProfileBase(StrictModel):

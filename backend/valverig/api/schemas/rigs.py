@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from datetime import date
 from typing import Any, Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from valverig.physics.parameters import RigParameters
+from valverig.physics.profiles import MIN_RUN_DEG, dead_centre_deg
 
 from .common import PublicModel, StrictModel, UtcDatetime
 
@@ -24,6 +26,23 @@ class RigPut(StrictModel):
     status: Literal["offline", "maintenance"] | None = Field(
         None, description="what an admin may set; idle/running/fault are kept by the worker"
     )
+
+    @field_validator("parameters")
+    @classmethod
+    def _drivable(cls, p: RigParameters | None) -> RigParameters | None:
+        # a geometry whose transmission ratio τ (eq. (1b)) vanishes inside even the shortest
+        # run could drive no profile at all; one whose dead centre lies beyond it is kept,
+        # and queueing refuses (rig_cannot_reach) the profiles whose run reaches it
+        if p is None or dead_centre_deg(p, MIN_RUN_DEG) is None:
+            return p
+        half = 0.5 * MIN_RUN_DEG
+        bound = (f"; |pivot_y_m| must stay below pivot_x_m / tan({half:g} deg) = "
+                 f"{p.pivot_x_m / math.tan(math.radians(half)):.3g} m" if p.pivot_x_m > 0 else "")
+        raise ValueError(
+            f"pivot_y_m {p.pivot_y_m:g} with pivot_x_m {p.pivot_x_m:g}: the transmission ratio "
+            f"τ vanishes (a dead centre, where the cylinder cannot drive the valve) within "
+            f"±{half:g} deg of mid-run, inside even the shortest run ({MIN_RUN_DEG:g} deg) a "
+            f"profile may have{bound}")
 
 
 Sensor = Literal["torque_transducer", "angle_encoder", "pressure_transducer_cap",
