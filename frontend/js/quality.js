@@ -79,9 +79,14 @@ export async function checksCard(jobId, rigName) {
     st.verdict === "not_checked" ? h("p", { class: "muted" }, st.reason) : h("div", {},
       h("p", {}, `vector margin ${fmtNum(st.vector_margin, 3)}, tightest at ${fmtNum(st.tightest_hz, 3)} Hz (${st.where.direction} run, ${fmtNum(st.where.opening_deg, 3)} deg, ${fmtNum(st.where.pressure_bar, 3)} bar)`),
       h("p", { class: "muted" }, `small-gain ratio (physics.md sec. 5, only sufficient): ${fmtNum(st.small_gain_ratio, 3)} — ${st.small_gain_satisfied ? "satisfied" : "not satisfied"}${st.positioner_hunts ? "; the positioner alone is unstable in the linear model (it hunts)" : ""}`)));
+  const r = c.reach;
+  const reach = h("div", { id: "reach-check" },
+    h("h3", {}, "Rig reach ", h("span", { class: `verdict ${r.ok ? "pass" : "fail"}`, id: "reach-verdict" }, r.ok ? "OK" : "CANNOT REACH")),
+    h("p", { class: "muted" }, `needs ${r.pressure_needed_bar === null ? "more than any pressure" : `${fmtNum(r.pressure_needed_bar)} bar`}, the rig's limit ${fmtNum(r.pressure_limit_bar)} bar`),
+    r.reasons.length ? h("ul", { class: "error" }, r.reasons.map((x) => h("li", {}, x))) : null);
   const cal = c.calibration;
   const calEl = h("p", { id: "checks-calibration" }, `rig calibration: ${cal.state}`, cal.expired ? h("strong", { class: "error" }, ` — expired: ${cal.expired_sensors.join(", ")}`) : null);
-  return { checks: c, el: h("div", { class: "card", id: "checks" }, h("h2", {}, `Checks on ${c.rig}`), sizing, stability, calEl) };
+  return { checks: c, el: h("div", { class: "card", id: "checks" }, h("h2", {}, `Checks on ${c.rig}`), reach, sizing, stability, calEl) };
 }
 
 // run page: step responses (each step's position relative to its start, against time since

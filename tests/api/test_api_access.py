@@ -168,9 +168,19 @@ def test_viewer_is_refused_every_write_and_technician_every_admin_operation(
             assert call(technician_client, method, path).status_code == 403, (method, path)
 
 
-def test_forbidden_comes_before_not_found_and_validation(viewer_client, technician_client):
-    r = viewer_client.put("/api/v1/devices/987654", content=b"{not json at all")
-    assert r.status_code in (403, 422)  # the JSON parser runs before any dependency
+def test_forbidden_comes_before_not_found_and_validation(viewer_client, technician_client,
+                                                        anon_client):
+    # the role is checked before the body is parsed (api.routing, api.security)
+    for body in (b"{not json at all", b'{"serial": 1}'):
+        for headers in ({"content-type": "application/json"}, {}):
+            r = viewer_client.put("/api/v1/devices/987654", content=body, headers=headers)
+            assert r.status_code == 403, r.text
+            assert r.json()["detail"][0]["type"] == "forbidden"
+            r = anon_client.put("/api/v1/devices/987654", content=body, headers=headers)
+            assert r.status_code == 401, r.text
+    assert technician_client.put("/api/v1/devices/987654", content=b"{not json at all",
+                                 headers={"content-type": "application/json"}
+                                 ).status_code == 422
     assert viewer_client.put("/api/v1/devices/987654").status_code == 403
     assert viewer_client.post("/api/v1/runs/abc/cancel").status_code == 403
     assert technician_client.get("/api/v1/users/987654").status_code == 403

@@ -43,6 +43,11 @@ def test_table1_max_is_refused_on_sim1_with_the_pressure_needed(client):
     assert d["ctx"]["pressure_needed_bar"] == pytest.approx(305.6, abs=0.1)
     assert "305.6 bar" in d["msg"]
     assert client.get(RUNS).json()["total"] == 0
+    # the job's checks say the same before anybody queues it
+    checks = client.get(f"{J}/{job['id']}/checks", params={"rig": "sim-1"}).json()
+    assert checks["reach"]["ok"] is False and "reach" in checks["refused"]
+    assert checks["reach"]["pressure_needed_bar"] == pytest.approx(305.6, abs=0.1)
+    assert checks["reach"]["pressure_limit_bar"] == 250
     # a 400-bar rig reaches it; the 7000-N·m demo device is undersized for 10 kN·m (issue 7:
     # the sizing check), so the run is queued with an override
     client.put("/api/v1/rigs/rig-400", json={"parameters": {"pressure_limit_bar": 400}})

@@ -106,6 +106,7 @@ def test_test_types_checks_and_calibrations_in_the_browser(served_lockstep, page
     steps_job = int(page.url.rsplit("/", 1)[1])
     page.wait_for_selector("#checks #sizing-verdict")
     assert page.inner_text("#sizing-verdict") == "OK"
+    assert page.inner_text("#reach-verdict") == "OK"
     assert page.inner_text("#stability-verdict") in ("STABLE", "MARGINAL")
     assert len(page.query_selector_all("#sizing-points tbody tr")) == 6
     assert page.is_hidden("#override")

@@ -12,6 +12,7 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
+from starlette.types import ASGIApp
 
 from valverig.config import Settings, get_settings
 from valverig.db.models import utcnow
@@ -44,6 +45,16 @@ SERVICE_CONNECTIONS = 20
 log = logging.getLogger("valverig.api")
 
 
+class ValverigAPI(FastAPI):
+    """FastAPI with the security headers outside everything, Starlette's error middleware
+    included: the JSON 500 of the catch-all handler (api.errors) carries them too. (A
+    middleware added with ``add_middleware`` runs inside that error middleware, so a 500
+    from an unexpected exception would go out without them.)"""
+
+    def build_middleware_stack(self) -> ASGIApp:
+        return SecurityHeadersMiddleware(super().build_middleware_stack())
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The service for ``settings`` (default: the process's). The database must already be
     migrated (``valverig db upgrade``; ``valverig serve`` does it)."""
@@ -57,7 +68,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         yield
         engine.dispose()
 
-    app = FastAPI(
+    app = ValverigAPI(
         title="valverig",
         version=SOFTWARE_VERSION,
         summary="Supervisory service of a hydraulic HIL test rig for quarter-turn valve "
@@ -87,8 +98,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                            expose_headers=["ETag", "Location", "Retry-After"])
     # before the routes, so an oversized body is refused before anything reads it
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
-    # around everything, so that every answer (413s included) carries them
-    app.add_middleware(SecurityHeadersMiddleware)
+    # the security headers wrap the whole stack (ValverigAPI): every answer carries them,
+    # 413s and 500s included
     # the fallback: the frontend at / takes only what no route takes
     mount_frontend(app)
     return app

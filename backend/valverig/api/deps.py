@@ -3,6 +3,7 @@ row) and the settings."""
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterator
 from typing import Annotated
 
@@ -20,13 +21,48 @@ from .audit_trail import write_pending
 READ_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
 
+SESSION_KEY = "valverig.session"
+
+
+class _RequestSession:
+    __slots__ = ("adopted", "session")
+
+    def __init__(self, session: Session) -> None:
+        self.session = session
+        self.adopted = False
+
+
+def request_session(request: Request) -> Session:
+    """The request's one session, opened on first use: a write's transaction takes the write
+    lock up front (``begin_write``). The access check opens it before the body is parsed
+    (api.security.authorize_before_body) and :func:`get_session` takes it over, so checking
+    the role and doing the work share one transaction."""
+    holder: _RequestSession | None = request.scope.get(SESSION_KEY)
+    if holder is None:
+        session: Session = request.app.state.sessionmaker()
+        if request.method not in READ_METHODS:
+            begin_write(session)
+        holder = _RequestSession(session)
+        request.scope[SESSION_KEY] = holder
+    return holder.session
+
+
+def unadopted_session(request: Request) -> Session | None:
+    """The request's session if it was opened but :func:`get_session` never took it over (the
+    request failed before its dependencies ran); it is the caller's to close."""
+    holder: _RequestSession | None = request.scope.get(SESSION_KEY)
+    if holder is None or holder.adopted:
+        return None
+    holder.adopted = True
+    return holder.session
+
+
 def get_session(request: Request) -> Iterator[Session]:
     """One transaction per request: committed before the response is sent (the dependency
     has function scope), rolled back on any error, so a request never writes partially."""
-    session: Session = request.app.state.sessionmaker()
+    session = request_session(request)
+    request.scope[SESSION_KEY].adopted = True
     try:
-        if request.method not in READ_METHODS:
-            begin_write(session)
         yield session
         # the write's audit row (see api.audit_trail) commits with the write itself
         write_pending(request, session)
@@ -42,24 +78,69 @@ def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def if_match_version(
-    if_match: Annotated[str | None, Header(alias="If-Match",
-                                           description="the version/revision read")] = None,
-) -> int | None:
-    """``If-Match: "3"`` (or ``W/"3"``, ``3``); ``*`` or absent: no precondition."""
-    if if_match is None or if_match.strip() == "*":
+class AnyRevision(int):
+    """The revisions an ``If-Match`` list names: an int (the first) that equals any of them,
+    so the service layer's ``if_match != current`` means "matches none of the tags"."""
+
+    tags: tuple[int, ...]
+
+    def __new__(cls, tags: tuple[int, ...]) -> AnyRevision:
+        obj = super().__new__(cls, tags[0])
+        obj.tags = tags
+        return obj
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, int) and int(other) in self.tags
+
+    def __ne__(self, other: object) -> bool:
+        return not self.__eq__(other)
+
+    def __hash__(self) -> int:
+        return hash(self.tags)
+
+    def __str__(self) -> str:
+        return " or ".join(str(t) for t in self.tags)
+
+    __repr__ = __str__
+
+    def __format__(self, spec: str) -> str:
+        return format(str(self), spec)
+
+
+# one entity tag: "3", W/"3" (a weak tag names the same revision here: a revision's
+# representation never changes), or a bare 3 / "v3" as older clients sent it
+_ETAG = re.compile(r'^(?:W/)?(?:"v?(\d{1,10})"|v?(\d{1,10}))$')
+
+
+def parse_if_match(value: str | None) -> int | None:
+    """The revision(s) ``If-Match`` names: None (absent or ``*``), an int, or an
+    :class:`AnyRevision` for a list (``"2", "3"``: matches if any tag matches)."""
+    if value is None or value.strip() == "*":
         return None
-    raw = if_match.strip()
-    if raw.startswith("W/"):
-        raw = raw[2:]
-    raw = raw.strip('"')
-    if raw.startswith("v"):
-        raw = raw[1:]
-    try:
-        return int(raw)
-    except ValueError:
-        raise InvalidError([Issue(("If-Match",), f"{if_match!r} is not an entity tag of this "
-                                  'service (e.g. "3")')], where="header") from None
+    tags: list[int] = []
+    for part in value.split(","):
+        part = part.strip()
+        if not part:  # a list may have empty elements (RFC 9110 sec. 5.6.1)
+            continue
+        m = _ETAG.match(part)
+        if m is None:
+            raise InvalidError([Issue(("If-Match",), f"{value!r} is not an entity tag of this "
+                                      'service or a list of them (e.g. "3" or "2", "3"); '
+                                      f"{part!r} is not one")], where="header")
+        tags.append(int(m.group(1) or m.group(2)))
+    if not tags:
+        raise InvalidError([Issue(("If-Match",), f"{value!r} names no entity tag (e.g. \"3\")")],
+                           where="header")
+    unique = tuple(dict.fromkeys(tags))
+    return unique[0] if len(unique) == 1 else AnyRevision(unique)
+
+
+def if_match_version(
+    if_match: Annotated[str | None, Header(alias="If-Match", description=(
+        'the version/revision read: "3", or a list ("2", "3") that matches if any does; '
+        "* or absent: no precondition"))] = None,
+) -> int | None:
+    return parse_if_match(if_match)
 
 
 SessionDep = Annotated[Session, Depends(get_session, scope="function")]

@@ -1,6 +1,9 @@
 """Error responses. Every 4xx answers ``{"detail": [{loc, msg, type, ...}]}`` (FastAPI's
-shape); CSV issues add ``line`` and ``column``. One documented catch-all turns anything
-unexpected into a logged JSON 500 without a traceback."""
+shape); CSV issues add ``line`` and ``column``. That includes what Starlette and FastAPI
+answer themselves (an unknown path, a method not allowed, a body that cannot be parsed): an
+HTTP exception's text detail becomes one item with a ``loc``. One documented catch-all turns
+anything unexpected into a logged JSON 500 without a traceback (the security headers are
+added around it too: see ``app.ValverigAPI``)."""
 
 from __future__ import annotations
 
@@ -10,8 +13,10 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from sqlalchemy.exc import DataError, IntegrityError, OperationalError
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 
 from valverig.db.errors import ServiceError
 from valverig.physics.errors import Issue
@@ -47,18 +52,90 @@ async def _service_error(_request: Request, exc: Exception) -> JSONResponse:
                           headers=exc.headers)
 
 
+def _json_invalid(item: dict[str, Any], e: dict[str, Any]) -> None:
+    # FastAPI names the character position as a loc element (["body", 17]): no field has
+    # that name; the loc is the body and the position goes to ctx and the message
+    loc = list(e.get("loc", ()))
+    error = (e.get("ctx") or {}).get("error")
+    item["loc"] = ["body"]
+    if error:
+        pos = loc[1] if len(loc) == 2 and isinstance(loc[1], int) else None
+        at = f" (at character {pos})" if pos else ""
+        item["msg"] = f"JSON decode error: {error}{at}"
+        item["ctx"] = {"error": str(error), **({"position": pos} if pos is not None else {})}
+
+
 async def _validation_error(_request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, RequestValidationError)
     detail = []
     for e in exc.errors():
         item = {"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type")}
-        if e.get("type") == "json_invalid" and e.get("ctx", {}).get("error"):
-            item["msg"] = f"JSON decode error: {e['ctx']['error']}"
         if "ctx" in e:
             item["ctx"] = {k: str(v) if isinstance(v, Exception) else v
                            for k, v in e["ctx"].items()}
+        if e.get("type") == "json_invalid":
+            _json_invalid(item, e)
         detail.append(item)
     return error_response(422, jsonable_encoder(detail))
+
+
+# what Starlette/FastAPI raise themselves, by status: (loc, type)
+_HTTP_KINDS: dict[int, tuple[list[str], str]] = {
+    400: (["body"], "invalid_body"),
+    404: (["path"], "not_found"),
+    405: (["method"], "method_not_allowed"),
+    413: (["body"], "too_large"),
+    415: (["header", "Content-Type"], "unsupported_media_type"),
+}
+
+
+_METHODS = ("GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS")
+
+
+def _allowed_methods(request: Request) -> str | None:
+    """Every method some route takes at the request's path (Starlette names only those of
+    the first route that matched the path, e.g. GET where GET and POST are served)."""
+    router = getattr(request.app, "router", None)
+    if router is None:
+        return None
+    allowed = []
+    for method in _METHODS:
+        scope = {**request.scope, "method": method}
+        try:
+            if any(route.matches(scope)[0] is Match.FULL for route in router.routes):
+                allowed.append(method)
+        except Exception:  # an odd route: keep what Starlette said
+            return None
+    return ", ".join(allowed) or None
+
+
+async def _http_error(request: Request, exc: Exception) -> Response:
+    """An HTTP exception of Starlette or FastAPI (404 unknown path, 405, a multipart body
+    without a boundary, ...) in the documented format; its headers (Allow) are kept."""
+    assert isinstance(exc, StarletteHTTPException)
+    status = exc.status_code
+    headers = dict(exc.headers) if exc.headers else None
+    if status < 400 or status in (204, 304):
+        return Response(status_code=status, headers=headers)
+    if isinstance(exc.detail, list):
+        return error_response(status, jsonable_encoder(exc.detail), headers=headers)
+    loc, type_ = _HTTP_KINDS.get(status, ([], "http_error"))
+    said = str(exc.detail or "").strip()
+    if status == 404:
+        msg = f"nothing at {request.url.path}" + (f" ({said})" if said and
+                                                   said != "Not Found" else "")
+    elif status == 405:
+        allow = _allowed_methods(request) or (headers or {}).get("Allow")
+        if allow:
+            headers = {k: v for k, v in (headers or {}).items() if k.lower() != "allow"}
+            headers["Allow"] = allow
+        msg = f"{request.method} is not allowed on {request.url.path}" + (
+            f"; allowed: {allow}" if allow else "")
+    elif status == 400:
+        msg = f"the request body cannot be parsed: {said or 'malformed'}"
+    else:
+        msg = said or "the request cannot be served"
+    return error_response(status, [{"loc": loc, "msg": msg, "type": type_}], headers=headers)
 
 
 async def _integrity_error(_request: Request, exc: Exception) -> JSONResponse:
@@ -98,6 +175,7 @@ async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
 def install(app: FastAPI) -> None:
     app.add_exception_handler(ServiceError, _service_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
+    app.add_exception_handler(StarletteHTTPException, _http_error)
     app.add_exception_handler(IntegrityError, _integrity_error)
     app.add_exception_handler(DataError, _data_error)
     app.add_exception_handler(OperationalError, _operational_error)

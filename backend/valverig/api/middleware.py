@@ -1,4 +1,10 @@
-"""ASGI middleware: a request body size limit (413) that holds for chunked bodies too."""
+"""ASGI middleware: a request body size limit (413) that holds for chunked bodies too.
+
+A body announced larger than the limit (Content-Length) is refused before anything reads
+it. A body streamed without a length is counted while it is read: past the limit, reading
+raises :class:`BodyTooLargeError`; the API's route class (``api.routing``) reads every
+write's body before anything else and turns it into the same 413, and for anything else that
+lets the error through this middleware answers the 413 itself."""
 
 from __future__ import annotations
 
@@ -7,8 +13,12 @@ import json
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 
-class _TooLargeError(Exception):
-    pass
+class BodyTooLargeError(Exception):
+    """Raised by ``receive`` once a streamed body passes ``limit`` bytes."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(f"the request body is larger than {limit} bytes")
+        self.limit = limit
 
 
 def _response_413(limit: int) -> tuple[Message, Message]:
@@ -54,7 +64,7 @@ class BodySizeLimitMiddleware:
             if msg["type"] == "http.request":
                 seen += len(msg.get("body", b""))
                 if seen > self.max_bytes:
-                    raise _TooLargeError
+                    raise BodyTooLargeError(self.max_bytes)
             return msg
 
         async def tracking_send(msg: Message) -> None:
@@ -65,7 +75,7 @@ class BodySizeLimitMiddleware:
 
         try:
             await self.app(scope, counting_receive, tracking_send)
-        except _TooLargeError:
+        except BodyTooLargeError:
             if not started:
                 await self._refuse(send)
 

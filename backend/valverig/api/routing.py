@@ -1,17 +1,56 @@
-"""A JSON body parser that refuses NaN and infinities.
+"""The route class of every API route (:class:`StrictJSONRoute`): what each request goes
+through before FastAPI reads its parameters.
 
-Python's json accepts the tokens NaN, Infinity and -Infinity; a test rig must not store
-them. Every route of the API uses :class:`StrictJSONRoute`, whose request parses JSON with
-those tokens refused (FastAPI turns the decode error into a 422)."""
+In this order, before the body is parsed:
+
+1. a write's body is read (bounded by the size limit: 413 ``too_large``, also for a chunked
+   body without Content-Length);
+2. the declared role is checked (:func:`valverig.api.security.authorize_before_body`): 401
+   without valid credentials, 403 below the role, so neither a malformed body nor an id
+   tells an unauthorised client anything;
+3. the query string and the path: an unknown query parameter (the accepted ones are the
+   route's declared query parameters) and a NUL character in any query or path parameter
+   are refused (422 naming ``["query", name]`` / ``["path", name]``);
+4. FastAPI parses the JSON body with NaN and infinities refused, an over-long number or
+   too deep a nesting a 422 too (never a generic 400);
+5. the JSON body is validated in pydantic's *strict JSON mode*: a number must be a JSON
+   number (``"7000"`` is refused), an integer field refuses ``true`` and ``1.0``; what JSON
+   naturally carries stays accepted (an integer for a float field, ISO 8601 text for dates
+   and times, strings for enumerations). Query parameters and form fields stay lax: they are
+   text by nature.
+"""
 
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Coroutine
+import logging
+from collections.abc import Callable, Coroutine, Iterator
 from typing import Any
 
-from fastapi import Request, Response
+import pydantic_core
+from fastapi import Request, Response, params
+from fastapi.dependencies.models import Dependant
+from fastapi.exceptions import RequestValidationError
 from fastapi.routing import APIRoute
+from pydantic import ValidationError
+from starlette.concurrency import run_in_threadpool
+
+from valverig.db.errors import TooLargeError
+
+from .deps import READ_METHODS, unadopted_session
+from .middleware import BodyTooLargeError
+from .security import authorize_before_body, dependant_access
+
+try:  # FastAPI that includes routers lazily: the route as included (app dependencies too)
+    from fastapi.routing import _effective_route_context_var
+except ImportError:  # pragma: no cover - FastAPI that copies routes when including them
+    _effective_route_context_var = None
+
+log = logging.getLogger("valverig.api")
+
+# pydantic's JSON parser nests at most this deep (its own recursion limit)
+MAX_JSON_DEPTH = 200
+NUL_MSG = "must not contain a NUL character (U+0000)"
 
 
 class _NonFiniteError(ValueError):
@@ -23,6 +62,8 @@ def _refuse_constant(token: str) -> Any:
 
 
 def loads_strict(body: bytes | str) -> Any:
+    """JSON with NaN/Infinity refused; an integer of more digits than Python converts and
+    nesting beyond the interpreter's recursion limit are decode errors too (not a 400)."""
     text = body.decode("utf-8") if isinstance(body, bytes | bytearray) else body
     try:
         return json.loads(text, parse_constant=_refuse_constant)
@@ -32,6 +73,14 @@ def loads_strict(body: bytes | str) -> Any:
             f"{token} is not a finite number; JSON numbers must be finite",
             text, max(text.find(token), 0),
         ) from None
+    except json.JSONDecodeError:
+        raise
+    except RecursionError:
+        raise json.JSONDecodeError(f"the JSON is nested too deeply (at most {MAX_JSON_DEPTH} "
+                                   "levels)", text, 0) from None
+    except ValueError:
+        # int(str) refuses more than sys.get_int_max_str_digits() digits (4300)
+        raise json.JSONDecodeError("a number has too many digits", text, 0) from None
 
 
 class StrictJSONRequest(Request):
@@ -44,11 +93,149 @@ class StrictJSONRequest(Request):
         return self._json
 
 
+# --- strict JSON bodies ----------------------------------------------------------------------
+
+def _dependants(dependant: Dependant) -> Iterator[Dependant]:
+    yield dependant
+    for d in dependant.dependencies:
+        yield from _dependants(d)
+
+
+def _unreadable(loc: tuple[int | str, ...], text: bool) -> dict[str, Any]:
+    what = ("a string is not valid Unicode (a lone surrogate escape such as \\ud800)" if text
+            else f"the JSON is nested too deeply (at most {MAX_JSON_DEPTH} levels)")
+    return {"type": "json_invalid", "loc": loc, "input": None,
+            "msg": f"JSON decode error: {what}", "ctx": {"error": what}}
+
+
+def _strict_json_validator(field: Any) -> Callable[..., tuple[Any, list[Any]]] | None:
+    adapter = getattr(field, "_type_adapter", None)
+    if adapter is None:  # pragma: no cover - a FastAPI without it: FastAPI's own validation
+        return None
+    lax = field.validate
+
+    def validate(value: Any, values: dict[str, Any] | None = None, *,
+                 loc: tuple[int | str, ...] = ()) -> tuple[Any, list[Any]]:
+        if isinstance(value, bytes | bytearray):  # not JSON (another content type)
+            return lax(value, values or {}, loc=loc)
+        try:
+            raw = pydantic_core.to_json(value)
+        except pydantic_core.PydanticSerializationError as err:
+            return None, [_unreadable(loc, "surrogate" in str(err))]
+        try:
+            return adapter.validate_json(raw, strict=True), []
+        except ValidationError as exc:
+            errors = exc.errors(include_url=False)
+            if any(e["type"] == "json_invalid" for e in errors):  # its recursion limit
+                return None, [_unreadable(loc, False)]
+            for e in errors:
+                e["loc"] = (*loc, *e["loc"])
+            return None, errors
+
+    return validate
+
+
+def make_json_bodies_strict(dependant: Dependant) -> None:
+    """Validate the JSON body parameters of ``dependant`` in strict JSON mode (idempotent)."""
+    for d in _dependants(dependant):
+        for field in d.body_params:
+            if isinstance(field.field_info, params.Form | params.File):
+                continue
+            if getattr(field, "_valverig_strict", False):
+                continue
+            strict = _strict_json_validator(field)
+            if strict is not None:
+                field.validate = strict  # type: ignore[method-assign]
+                field._valverig_strict = True  # type: ignore[attr-defined]
+
+
+# --- query string and path --------------------------------------------------------------------
+
+def query_names(dependant: Dependant) -> frozenset[str]:
+    """The query parameter names a route declares (its own and its dependencies')."""
+    names: set[str] = set()
+    for d in _dependants(dependant):
+        for f in d.query_params:
+            names.add(f.alias)  # the name FastAPI reads (the alias, if one is declared)
+            va = getattr(f.field_info, "validation_alias", None)
+            if isinstance(va, str):
+                names.add(va)
+            choices = getattr(va, "choices", None)
+            if choices:
+                names.update(c for c in choices if isinstance(c, str))
+            model = f.field_info.annotation
+            fields = getattr(model, "model_fields", None)
+            if isinstance(fields, dict):  # a query parameter model: its fields are the names
+                for name, info in fields.items():
+                    names.add(info.alias or name)
+    return frozenset(names)
+
+
+def check_query_and_path(request: Request, accepted: frozenset[str], operation: str) -> None:
+    """422 for an unknown query parameter or a NUL character in a query or path value."""
+    errors: list[dict[str, Any]] = []
+    listed = ", ".join(sorted(accepted)) if accepted else "none"
+    for name in dict.fromkeys(request.query_params.keys()):
+        if name not in accepted:
+            errors.append({
+                "type": "extra_forbidden", "loc": ("query", name), "input": None,
+                "msg": f"unknown query parameter {name!r}; {operation} accepts: {listed}",
+                "ctx": {"accepted": sorted(accepted)}})
+        elif any("\x00" in v for v in request.query_params.getlist(name)):
+            errors.append({"type": "value_error", "loc": ("query", name), "input": None,
+                           "msg": f"Value error, {NUL_MSG}"})
+    for name, value in request.path_params.items():
+        if isinstance(value, str) and "\x00" in value:
+            errors.append({"type": "value_error", "loc": ("path", name), "input": None,
+                           "msg": f"Value error, {NUL_MSG}"})
+    if errors:
+        raise RequestValidationError(errors)
+
+
+# --- the route class --------------------------------------------------------------------------
+
+async def _read_body(request: Request) -> None:
+    try:
+        await request.body()
+    except BodyTooLargeError as err:
+        e = TooLargeError(f"the request body is larger than {err.limit} bytes")
+        # the rest of the body is not read: the connection cannot carry another request
+        e.headers = {"Connection": "close"}
+        raise e from None
+
+
+def _close(session: Any) -> None:
+    try:
+        session.close()
+    except Exception:  # the request's own error is the one to answer
+        log.warning("closing the request's session failed", exc_info=True)
+
+
 class StrictJSONRoute(APIRoute):
     def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        context = _effective_route_context_var.get() if _effective_route_context_var else None
+        route: Any = context if context is not None and \
+            getattr(context, "original_route", None) is self else self
+        make_json_bodies_strict(route.dependant)
+        accepted = query_names(route.dependant)
+        access = dependant_access(route.dependant)
         handler = super().get_route_handler()
+        methods = ", ".join(sorted(self.methods or ()))
+        operation = f"{methods} {getattr(route, 'path', self.path)}"
 
         async def strict_handler(request: Request) -> Response:
-            return await handler(StrictJSONRequest(request.scope, request.receive))
+            req = StrictJSONRequest(request.scope, request.receive)
+            try:
+                if req.method not in READ_METHODS:
+                    await _read_body(req)
+                await authorize_before_body(req, access)
+                check_query_and_path(req, accepted, operation)
+                return await handler(req)
+            finally:
+                # a session the access check opened that no dependency took over (the
+                # request failed before): rolled back and closed, off the event loop
+                left = unadopted_session(req)
+                if left is not None:
+                    await run_in_threadpool(_close, left)
 
         return strict_handler

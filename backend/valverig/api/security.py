@@ -12,15 +12,18 @@ Each route declares who may call it, in its decorator::
 and the app carries one dependency, :func:`enforce_declared_access`, that runs before
 everything else on every route. It finds the route's declaration; a route without one is
 refused (401 without credentials, else 403) and logged: a forgotten declaration can only
-lock an operation, never open it. The role check itself (:class:`RoleRequirement`) runs
-before the route's own parameters are read, so a 403 comes before any 404 and ids do not
-leak. A browser's write (any method but GET/HEAD/OPTIONS) must echo the session's CSRF token
-in ``X-CSRF-Token``; a bearer token needs none (browsers never attach it on their own).
+lock an operation, never open it. The role check itself runs before the route's body and
+parameters are read (:func:`authorize_before_body`, called by the route class
+``api.routing.StrictJSONRoute``), so a 401/403 comes before any 422 or 404: neither a
+malformed body nor an id tells an unauthorised client anything. A browser's write (any
+method but GET/HEAD/OPTIONS) must echo the session's CSRF token in ``X-CSRF-Token``; a bearer
+token needs none (browsers never attach it on their own).
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from datetime import datetime
 from typing import Annotated, Any
 
@@ -43,7 +46,7 @@ from valverig.physics.errors import Issue
 
 from . import audit_trail
 from .audit_trail import request_now
-from .deps import READ_METHODS, SessionDep
+from .deps import READ_METHODS, SessionDep, request_session
 
 log = logging.getLogger("valverig.api.security")
 
@@ -69,11 +72,14 @@ def _unauthenticated(msg: str, *, type_: str = "not_authenticated",
     return err
 
 
-def authenticate(request: Request, session: Session | None = None) -> Principal:
+def authenticate(request: Request,
+                 session: Session | Callable[[], Session] | None = None) -> Principal:
     """The request's principal (once per request), or UnauthorizedError/ForbiddenError.
 
     ``session``: the request's own session (the role check shares it with the route, so a
-    request opens one transaction, not two); without it a short one of its own."""
+    request opens one transaction, not two), or a function that opens it when it is first
+    needed (a request without any credentials is refused without touching the database);
+    without it a short one of its own."""
     cached: Principal | None = getattr(request.state, "principal", None)
     if cached is not None:
         return cached
@@ -88,6 +94,12 @@ def authenticate(request: Request, session: Session | None = None) -> Principal:
         if scheme.lower() != "bearer" or not value:
             raise _unauthenticated("send the credentials as Authorization: Bearer <token>",
                                    error="invalid_request")
+    elif not request.cookies.get(SESSION_COOKIE):
+        raise _unauthenticated("not authenticated: send Authorization: Bearer <token> "
+                               "or sign in (POST /api/v1/auth/session)")
+    if callable(session):  # credentials to look up: now the session is needed
+        session = session()
+    if header is not None:
         found = accounts.principal_for_token(session, value, now=now)
         if found is None:
             raise _unauthenticated("the token is unknown, revoked or expired",
@@ -103,10 +115,7 @@ def authenticate(request: Request, session: Session | None = None) -> Principal:
                 # wait for it; the touch commits with the write
                 accounts.touch_token(session, principal.token_id, now=now)
     else:
-        cookie = request.cookies.get(SESSION_COOKIE)
-        if not cookie:
-            raise _unauthenticated("not authenticated: send Authorization: Bearer <token> "
-                                   "or sign in (POST /api/v1/auth/session)")
+        cookie = request.cookies[SESSION_COOKIE]
         check = accounts.principal_for_session(session, cookie, now=now)
         if check is None:
             raise _unauthenticated("the session is unknown, signed out or expired; sign in "
@@ -123,8 +132,19 @@ def authenticate(request: Request, session: Session | None = None) -> Principal:
     return principal
 
 
+def _check_role(principal: Principal, role: Role) -> None:
+    if not at_least(principal.role, role):
+        raise ForbiddenError([Issue((), f"this operation needs the role {role}; "
+                                    f"{principal.name!r} acts as {principal.role}")],
+                             where="role")
+
+
 class RoleRequirement:
-    """A dependency: the request must be authenticated with at least ``role``."""
+    """A dependency: the request must be authenticated with at least ``role``.
+
+    The check itself already ran before the body was parsed (:func:`authorize_before_body`,
+    from the route class): here the principal is cached and this costs nothing. A
+    coroutine, so it needs no thread of the pool for that."""
 
     def __init__(self, role: Role) -> None:
         self.role = role
@@ -132,18 +152,17 @@ class RoleRequirement:
     def __repr__(self) -> str:
         return f"require({self.role!r})"
 
-    def __call__(
+    async def __call__(
         self,
         request: Request,
         _bearer: Annotated[str | None, Depends(bearer_scheme)],
         _cookie: Annotated[str | None, Depends(cookie_scheme)],
         session: SessionDep,
     ) -> Principal:
-        principal = authenticate(request, session)
-        if not at_least(principal.role, self.role):
-            raise ForbiddenError([Issue((), f"this operation needs the role {self.role}; "
-                                        f"{principal.name!r} acts as {principal.role}")],
-                                 where="role")
+        principal: Principal | None = getattr(request.state, "principal", None)
+        if principal is None:
+            principal = await run_in_threadpool(authenticate, request, session)
+        _check_role(principal, self.role)
         return principal
 
 
@@ -186,6 +205,18 @@ def _walk(dependant: Dependant) -> list[Any]:
     return out
 
 
+def dependant_access(dependant: Dependant) -> str | None:
+    """``"public"``, the strongest role a dependant (a route's, with its dependencies)
+    requires, or None (nothing declared)."""
+    calls = _walk(dependant)
+    roles = [c.role for c in calls if isinstance(c, RoleRequirement)]
+    if roles:
+        return max(roles, key=RANK.__getitem__)
+    if _public in calls:
+        return "public"
+    return None
+
+
 def declared_access(route: object) -> str | None:
     """``"public"``, the strongest role a route requires, or None (nothing declared)."""
     if not isinstance(route, APIRoute):
@@ -193,17 +224,24 @@ def declared_access(route: object) -> str | None:
     cached = route.__dict__.get("_valverig_access", "?")
     if cached != "?":
         return cached
-    calls = _walk(route.dependant)
-    roles = [c.role for c in calls if isinstance(c, RoleRequirement)]
-    access: str | None
-    if roles:
-        access = max(roles, key=RANK.__getitem__)
-    elif _public in calls:
-        access = "public"
-    else:
-        access = None
+    access = dependant_access(route.dependant)
     route.__dict__["_valverig_access"] = access
     return access
+
+
+def _authorize(request: Request, role: Role) -> None:
+    _check_role(authenticate(request, lambda: request_session(request)), role)
+
+
+async def authorize_before_body(request: Request, access: str | None) -> None:
+    """Authenticate and check the declared role before the route's body and parameters are
+    read (called by the route class, api.routing): 401/403 before any 422 or 404. It opens
+    the request's session (a write's takes the write lock), which the route's session
+    dependency then takes over: one transaction per request, as before. Public routes and
+    routes without a declaration are left to the app's guard."""
+    if access is None or access == "public":
+        return
+    await run_in_threadpool(_authorize, request, access)  # type: ignore[arg-type]
 
 
 async def enforce_declared_access(request: Request) -> None:

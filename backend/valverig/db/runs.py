@@ -52,9 +52,10 @@ def _pick_rig(session: Session, rig_name: str | None) -> Rig:
 
 
 def job_checks(session: Session, *, job: Job, rig: Rig, control_rate_hz: float) -> dict:
-    """The checks of a run of ``job`` on ``rig`` (issue 7): sizing of the device against the
-    profile's six points, the coupled stability check, the rig's calibration state, and what
-    of it refuses the run without an override."""
+    """The checks of a run of ``job`` on ``rig`` (issue 7): whether the rig reaches the
+    profile within its pressure limit, sizing of the device against the profile's six
+    points, the coupled stability check, the rig's calibration state, and what of it refuses
+    the run (``reach`` always; ``sizing`` and ``stability`` unless overridden)."""
     prow = profiles_svc.get(session, job.profile_id)
     profile = profiles_svc.to_torque_profile(prow)
     device = session.get(Device, job.device_id)
@@ -97,12 +98,20 @@ def job_checks(session: Session, *, job: Job, rig: Rig, control_rate_hz: float) 
                 if not math.isfinite(stability[k]):
                     stability[k] = None
         stability["speed_deg_s"] = speed
-    refused = []
+    try:
+        needed: float | None = check_reach(profile, rig_params)
+        reach: dict[str, Any] = {"ok": True, "reasons": []}
+    except ReachError as err:
+        needed = getattr(err, "pressure_needed_bar", None)
+        reach = {"ok": False, "reasons": [i.reason for i in err.issues]}
+    reach.update(pressure_needed_bar=None if needed is None else round(needed, 1),
+                 pressure_limit_bar=rig_params.pressure_limit_bar)
+    refused = [] if reach["ok"] else ["reach"]
     if not sizing["ok"]:
         refused.append("sizing")
     if stability["verdict"] == "unstable":
         refused.append("stability")
-    return {"rig": rig.name, "sizing": sizing, "stability": stability,
+    return {"rig": rig.name, "reach": reach, "sizing": sizing, "stability": stability,
             "calibration": cal_svc.state(session, rig), "refused": refused}
 
 

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query
 
 from valverig.api.deps import OffsetQuery, SessionDep
-from valverig.api.routes.runs import Instant
+from valverig.api.routes.runs import Instant, check_time_range
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.accounts import AuditEntryPublic
 from valverig.api.schemas.common import Page
@@ -30,6 +30,7 @@ def list_audit(
     offset: OffsetQuery = 0,
 ) -> Page[AuditEntryPublic]:
     """Newest first."""
+    check_time_range(since, until)
     rows, total = svc.list_(session, filters=svc.AuditFilter(
         user=user, action=action, target_type=target_type, target_id=target_id, since=since,
         until=until), limit=limit, offset=offset)

@@ -7,9 +7,8 @@ from __future__ import annotations
 import csv
 import io
 from collections.abc import Iterator
-from typing import Annotated
 
-from fastapi import APIRouter, Query, Request
+from fastapi import APIRouter, Request
 from fastapi.responses import Response, StreamingResponse
 from pydantic import BaseModel
 from sqlalchemy import select
@@ -17,7 +16,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from valverig.api.deps import IdPath, SessionDep
-from valverig.api.routes.runs import SORT_DESCRIPTION, ArchiveFilter
+from valverig.api.routes.runs import ArchiveFilter, RunSort
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.common import UtcDatetime
 from valverig.api.security import require
@@ -177,8 +176,7 @@ def _csv_row(run: Run, names: dict[str, dict[int, tuple]]) -> list[object]:
 def export_runs_csv(
     request: Request,
     filters: ArchiveFilter,
-    sort: Annotated[str, Query(description=SORT_DESCRIPTION,
-                               max_length=200)] = runs_svc.DEFAULT_SORT,
+    sort: RunSort = runs_svc.DEFAULT_SORT,
 ) -> StreamingResponse:
     """The archive with the filters of GET /runs (all matching runs, no paging) as CSV,
     one row per run with its identity and main metrics; times in UTC (ISO 8601)."""

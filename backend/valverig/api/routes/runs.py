@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from datetime import UTC, datetime
 from typing import Annotated, get_args
 
@@ -43,20 +44,44 @@ def run_public(row: Run) -> RunPublic:
         "checks_overridden": (snap.get("checks") or {}).get("overridden") or []})
 
 
-def _plus_kept(v: object) -> object:
-    # an unencoded "+00:00" arrives as " 00:00" (a query string's "+" is a space)
-    if isinstance(v, str) and " " in v.strip():
-        return v.strip().replace(" ", "+")
+# ISO 8601 date and time with an explicit offset (Z or +hh:mm); pydantic parses the rest.
+# A bare number (pydantic would read it as Unix time) or a time without an offset is refused.
+_ISO_INSTANT = re.compile(r"\d{4}-\d{2}-\d{2}[Tt]\d{2}:\d{2}(?::\d{2}(?:[.,]\d+)?)?"
+                          r"(?:[Zz]|[+-]\d{2}:?\d{2})")
+INSTANT_HINT = "e.g. 2025-01-31T08:00:00+01:00 or 2025-01-31T07:00:00Z"
+
+
+def _iso_with_offset(v: object) -> object:
+    if isinstance(v, str):
+        v = v.strip()
+        if " " in v:
+            # an unencoded "+00:00" arrives as " 00:00" (a query string's "+" is a space)
+            v = v.replace(" ", "+")
+    if not isinstance(v, str) or not _ISO_INSTANT.fullmatch(v):
+        raise ValueError(f"give the time as ISO 8601 with an offset, {INSTANT_HINT}")
     return v
 
 
 def _aware(v: datetime) -> datetime:
     if v.tzinfo is None:
-        raise ValueError("give the time with an offset, e.g. 2025-01-31T08:00:00+01:00 or ...Z")
-    return v.astimezone(UTC)
+        raise ValueError(f"give the time with an offset, {INSTANT_HINT}")
+    try:
+        return v.astimezone(UTC)
+    except (OverflowError, ValueError):
+        # e.g. 9999-12-31T23:59:59-14:00 is in the year 10000 in UTC
+        raise ValueError("out of range: in UTC this time falls outside the years 1 to 9999"
+                         ) from None
 
 
-Instant = Annotated[datetime, BeforeValidator(_plus_kept), AfterValidator(_aware)]
+# a time in a query parameter (since/until of /runs, /runs.csv and /audit), in UTC
+Instant = Annotated[datetime, BeforeValidator(_iso_with_offset), AfterValidator(_aware)]
+
+
+def check_time_range(since: datetime | None, until: datetime | None) -> None:
+    """422 on ``since`` when the range is empty because it ends before it starts."""
+    if since is not None and until is not None and since > until:
+        raise InvalidError([Issue(("since",), f"since ({since.isoformat()}) is later than "
+                                  f"until ({until.isoformat()})")], where="query")
 
 
 def _split(values: list[str] | None, name: str, allowed: object) -> list[str] | None:
@@ -85,6 +110,7 @@ def archive_filter(
     until: Annotated[Instant | None, Query(description="queued before (ISO 8601)")] = None,
 ) -> svc.RunFilter:
     """The archive's filters (GET /runs and GET /runs.csv)."""
+    check_time_range(since, until)
     return svc.RunFilter(status=_split(status, "status", RunStatus),
                          verdict=_split(verdict, "verdict", Verdict), device=device,
                          profile=profile, profile_name=profile_name, job=job, rig=rig,
@@ -96,12 +122,32 @@ SORT_DESCRIPTION = ("comma-separated fields of id, queued_at, started_at, finish
                     "status, verdict; - for descending")
 
 
+def _sort_keys(v: str) -> str:
+    """Each key a sortable field, at most once, with at most one sign (``--id`` is refused)."""
+    keys = [k.strip() for k in v.split(",") if k.strip()]
+    seen: set[str] = set()
+    for k in keys:
+        name = k[1:] if k[:1] in "+-" else k
+        if name not in svc.SORTABLE:
+            raise ValueError(f"{k!r} is not a sort key: give fields of "
+                             + ", ".join(sorted(svc.SORTABLE)) + ", comma-separated, each "
+                             "optionally prefixed with - for descending")
+        if name in seen:
+            raise ValueError(f"{name!r} appears twice")
+        seen.add(name)
+    return ",".join(keys) or svc.DEFAULT_SORT
+
+
+# the archive's sort (GET /runs and GET /runs.csv)
+RunSort = Annotated[str, AfterValidator(_sort_keys),
+                    Query(description=SORT_DESCRIPTION, max_length=200)]
+
+
 @router.get("", response_model=Page[RunSummary], dependencies=[require("viewer")])
 def list_runs(
     session: SessionDep,
     filters: ArchiveFilter,
-    sort: Annotated[str, Query(description=SORT_DESCRIPTION,
-                               max_length=200)] = svc.DEFAULT_SORT,
+    sort: RunSort = svc.DEFAULT_SORT,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: OffsetQuery = 0,
 ) -> Page[RunSummary]:

@@ -34,7 +34,16 @@ def _has_nul(value: object) -> bool:
 
 class StrictModel(BaseModel):
     """Input: unknown fields are refused, not dropped; NaN and infinities are refused; so is
-    a NUL character in any text (PostgreSQL cannot store one; on SQLite it would be kept)."""
+    a NUL character in any text (PostgreSQL cannot store one; on SQLite it would be kept).
+
+    In a request, a JSON body is validated in pydantic's strict JSON mode, nested models
+    (physics parameters, sequence steps, criteria) included: ``"7000"`` is no number, ``true``
+    and ``1.0`` no id, while an integer for a float, ISO 8601 text for a date and a string for
+    a choice are what JSON carries and stay accepted. The route class does that
+    (``api.routing.StrictJSONRoute``), not this model's config: FastAPI validates the parsed
+    body as Python objects, where ``strict=True`` would refuse ISO dates and would not reach
+    nested models with configs of their own. Elsewhere (``model_validate`` in code) the
+    models stay lax."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, str_strip_whitespace=True)
 

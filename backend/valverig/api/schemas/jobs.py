@@ -81,7 +81,11 @@ class JobChecks(PublicModel):
     """The checks a run of the job passes when it is queued on ``rig``."""
 
     rig: str
+    reach: dict[str, Any] = Field(description="`{ok, reasons, pressure_needed_bar, "
+                                  "pressure_limit_bar}`: the rig reaches the profile within "
+                                  "its pressure limit (needed null: no pressure reaches it)")
     sizing: dict[str, Any]
     stability: dict[str, Any]
     calibration: dict[str, Any]
-    refused: list[str] = Field(description="what would refuse the run without an override")
+    refused: list[str] = Field(description="what would refuse the run: `reach` (always), "
+                               "`sizing` and `stability` (unless overridden)")
