@@ -77,3 +77,22 @@ def test_watchdog_puts_the_node_in_the_safe_state_when_the_worker_goes_silent():
     finally:
         bus.shutdown()
         node.stop()
+
+
+def test_the_simulated_node_sizes_the_default_actuator_like_the_cli():
+    """A device without simulation parameters: the node runs the default actuator sized to
+    the whole profile, as `valverig simulate` and the job checks do (a flat profile needs a
+    bigger actuator than its maximum alone says)."""
+    from valverig.bus.simnode import node_spec
+    from valverig.physics import PositionerParameters, RigParameters
+    from valverig.physics.default_actuator import default_positioner
+    from valverig.physics.profiles import profile_from_dict
+
+    curve = {"angle_deg": [0.0, 80.0], "torque_nm": [3000.0, 3000.0]}
+    snapshot = {"profile": {"name": "flat", "opening": curve, "closing": curve},
+                "device": {"simulation": None}, "rig": {"parameters": {}},
+                "sequence": {"steps": [{"type": "stroke"}]}, "strategy": "pressure_limitation"}
+    spec = node_spec(snapshot)
+    expected = default_positioner(profile_from_dict(snapshot["profile"]), RigParameters())
+    assert spec.positioner == expected
+    assert spec.positioner != PositionerParameters().scaled(3000.0 / 5000.0)

@@ -328,6 +328,7 @@ class SimulatedRigNode:
 def node_spec(snapshot: dict, *, seed: int = 1) -> RunSpec:
     """The RunSpec a simulated node runs for a run's snapshot (profile, device, rig, job)."""
     from ..physics import ControllerSettings, PositionerParameters, RigParameters
+    from ..physics.default_actuator import default_positioner
     from ..physics.profiles import profile_from_dict
     from ..physics.record import SimOptions
     from ..physics.sequence import parse_sequence
@@ -335,10 +336,11 @@ def node_spec(snapshot: dict, *, seed: int = 1) -> RunSpec:
     prof = profile_from_dict(snapshot["profile"])
     dev = snapshot.get("device") or {}
     sim = dev.get("simulation") or dev.get("simulation_parameters")
-    positioner = PositionerParameters(**sim) if sim else PositionerParameters().scaled(
-        prof.max_torque_nm / 5000.0)
     rig = RigParameters(**snapshot["rig"]["parameters"]) if "parameters" in snapshot.get(
         "rig", {}) else RigParameters()
+    # without the device's own model: the default actuator sized to the profile, the one
+    # the job checks and `valverig simulate` use
+    positioner = PositionerParameters(**sim) if sim else default_positioner(prof, rig)
     ctrl = ControllerSettings(**snapshot.get("controller", {}))
     seq = parse_sequence(snapshot["sequence"]["steps"] if isinstance(snapshot.get("sequence"),
                                                                      dict)

@@ -17,6 +17,7 @@ from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session, undefer
 
 from valverig.physics import campaign as pc
+from valverig.physics.default_actuator import default_positioner
 from valverig.physics.errors import Issue, PhysicsError, ReachError, SequenceError
 from valverig.physics.parameters import ControllerSettings, PositionerParameters, RigParameters
 from valverig.physics.profiles import BUILTIN_SCALES, builtin_profile, check_reach, fmt_number
@@ -128,8 +129,8 @@ def create(session: Session, *, name: str, description: str = "", profile_id: in
                                       f"{builtin!r}; choose one of " + ", ".join(BUILTIN_SCALES))])
         profile = builtin_profile(builtin)
     # the actuator: the device's simulation parameters, else the default actuator sized to
-    # the profile's torque class (s_M = max torque / 5000 N·m, sec. 8.6), as the CLI does
-    positioner = PositionerParameters().scaled(profile.max_torque_nm / 5000.0)
+    # the profile (physics.default_actuator), as the CLI and the simulated rig do
+    positioner: PositionerParameters | None = None
     if device_id is not None:
         dev = _referenced(session, Device, device_id, "device_id", "device")
         if dev.simulation:
@@ -170,6 +171,8 @@ def create(session: Session, *, name: str, description: str = "", profile_id: in
                 issues.append(Issue(("rig_parameters", field),
                                     f"the rig cannot reach the profile: {i.reason}"))
         raise InvalidError(issues, type="rig_cannot_reach") from err
+    if positioner is None:
+        positioner = default_positioner(profile, rig)
     try:
         seq = pc.normalise_sequence(sequence or [{"type": "stroke"}])
         from valverig.physics.sequence import expand, parse_sequence

@@ -12,6 +12,7 @@ from sqlalchemy import ColumnElement, func, select, update
 from sqlalchemy.orm import Session, undefer
 
 from valverig.criteria import Criteria
+from valverig.physics.default_actuator import default_positioner
 from valverig.physics.errors import Issue, ReachError
 from valverig.physics.parameters import ControllerSettings, PositionerParameters
 from valverig.physics.profiles import check_reach
@@ -72,7 +73,7 @@ def job_checks(session: Session, *, job: Job, rig: Rig, control_rate_hz: float) 
         positioner: PositionerParameters | None = PositionerParameters.model_validate(
             device.simulation)
     elif rig.simulated:
-        positioner = PositionerParameters().scaled(profile.max_torque_nm / 5000.0)
+        positioner = default_positioner(profile, rig_params)
     else:
         positioner = None
     if positioner is None:

@@ -9,6 +9,11 @@
 - peak pressure of the controlled chamber [bar]; time on the actuator's travel stops during
   the ramps [s];
 - stable: the run did not diverge and the peak error stayed below 100 % of max torque.
+
+Every field is a plain Python value (``float``, ``bool``, ``list``; a figure that is not a
+finite number is ``None``), so :meth:`RunMetrics.to_dict` is JSON as it stands: the CLI prints
+it and the worker stores it (a numpy bool or a NaN would break ``json.dumps`` or a
+PostgreSQL JSON column).
 """
 
 from __future__ import annotations
@@ -39,14 +44,29 @@ class RunMetrics:
     time_on_stops_s: float
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The metrics as plain JSON values: ``float``/``bool``/``list``, ``None`` for a figure
+        that is not a finite number (a diverged run's error)."""
+        return {k: _plain(v) for k, v in asdict(self).items()}
+
+
+def _plain(v):
+    if isinstance(v, list | tuple):
+        return [_plain(x) for x in v]
+    if isinstance(v, bool | np.bool_):
+        return bool(v)
+    if isinstance(v, int | np.integer):
+        return int(v)
+    if isinstance(v, float | np.floating):
+        return float(v) if math.isfinite(v) else None
+    return v
 
 
 def metrics_from_arrays(mt: np.ndarray, strokes: np.ndarray, seq: ExpandedSequence) -> RunMetrics:
-    n = max(mt[MT_N], 1.0)
-    e_rms = math.sqrt(mt[MT_SUM_E2] / n)
-    e_max = mt[MT_EMAX]
-    stable = bool(mt[MT_STABLE] > 0.5) and e_max < 1.0 and math.isfinite(e_rms)
+    n = max(float(mt[MT_N]), 1.0)
+    e_rms = math.sqrt(float(mt[MT_SUM_E2]) / n)
+    e_max = float(mt[MT_EMAX])
+    # plain Python bool (a numpy comparison would give numpy.bool_, which json cannot write)
+    stable = bool(mt[MT_STABLE] > 0.5 and e_max < 1.0 and math.isfinite(e_rms))
     ramps = np.flatnonzero((seq.kind == RAMP) & (seq.t1_s > seq.t0_s))  # steps are no strokes
     stroke_list: list[float | None] = [
         None if not np.isfinite(strokes[i]) else float(strokes[i]) for i in ramps

@@ -1,9 +1,22 @@
 """Fixed-step simulation of test sequences: controllers at the control rate with ZOH and one
 period of delay, the plant with RK4 at 0.1 ms (physics.md sec. 8.5), batch over N runs.
 
-One compiled loop (:func:`run_sequence`) per run; a batch runs them on a thread pool (the loop
-releases the GIL), so N runs in one call give exactly the numbers of N single calls. Metrics are
-streamed inside the loop; full traces are kept only when asked for.
+One compiled loop (:func:`run_start`, then :func:`run_periods`) per run; a batch runs them on a
+thread pool (the loop releases the GIL), so N runs in one call give exactly the numbers of N
+single calls. Metrics are streamed inside the loop; full traces are kept only when asked for.
+The loop can run in pieces of :data:`CHUNK_S` simulated seconds (all of its state lives in
+arrays, so the pieces give the numbers of one call bit for bit): between pieces the caller
+hears the progress and receives the trace rows of the piece (``progress``, ``metric_rows``).
+
+**Settle tail.** A sequence that ends with a ramp (the ``stroke`` template, ``cycles`` of it)
+ends when the setpoint arrives, while the valve lags it by 0.5-1.7 deg (more than the 1 % of
+span a stroke needs), so its last stroke could never be timed. The run therefore goes on after
+the sequence's end, holding the last setpoint, until that stroke has arrived, at most
+:data:`SETTLE_MAX_S` (the 2 s the nominal run's opening stroke has in its open hold). The
+sequence itself, its duration (physics.md sec. 8.6: 24.96918 s nominal) and ``simulated_s``
+stay what they were; the tail is a hold (no torque-error samples) and is reported as
+``settle_s``; the final position error is still taken at the sequence's end. The control
+worker runs the same tail (``prepare`` sizes both loops, :func:`control_period` marks it).
 """
 
 from __future__ import annotations
@@ -14,6 +27,7 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from numba import njit
@@ -27,7 +41,6 @@ from .metrics import (
     MT_FINAL_ERR,
     MT_MMAX,
     MT_N,
-    MT_NX,
     MT_OVERSHOOT,
     MT_PEAK_P,
     MT_STABLE,
@@ -105,7 +118,13 @@ TRACE_UNITS = {
     "on_stop": "1", "available_torque_nm": "N·m",
 }
 NTR = len(TRACE_CHANNELS)
+# the channels the trace metrics read (:mod:`.trace_metrics`), in this order
+METRIC_CHANNELS = ("time_s", "setpoint_deg", "angle_deg", "torque_ref_nm", "torque_nm",
+                   "available_torque_nm")
+_METRIC_COLS = [TRACE_CHANNELS.index(c) for c in METRIC_CHANNELS]
 STROKE_TOL_FRACTION = 0.01  # a stroke ends when the valve is within 1 % of span of the target
+SETTLE_MAX_S = 2.0  # the longest settle tail after a sequence that ends with a ramp
+CHUNK_S = 2.0  # simulated seconds per compiled call when progress or trace rows are wanted
 
 
 @njit(cache=True)
@@ -144,7 +163,7 @@ def initial_state(x, d, p, prof_a, prof_o, prof_c) -> float:
 
 
 # loop bookkeeping shared by the simulator and the control worker
-L_SEG, L_STROKE, L_LAST_RAMP = 0, 1, 2
+L_SEG, L_STROKE, L_LAST_RAMP, L_DONE = 0, 1, 2, 3
 NL = 4
 
 
@@ -153,6 +172,21 @@ def new_loop_state(loop) -> None:
     loop[L_SEG] = 0.0
     loop[L_STROKE] = -1.0
     loop[L_LAST_RAMP] = -1.0
+    loop[L_DONE] = 0.0
+
+
+@njit(cache=True)
+def sequence_samples(t_end_s, Tc) -> int:
+    """Control samples of a sequence of ``t_end_s``: t = 0, Tc, ..., floor(T/Tc) Tc. Samples
+    from this index on belong to the settle tail."""
+    return math.floor(t_end_s / Tc + 1e-9) + 1
+
+
+def settled(k: int, n_seq: int, loop) -> bool:
+    """Whether a run is over before period ``k``: past its sequence's ``n_seq`` samples (in
+    the settle tail) with no stroke waiting for the valve. The simulator's compiled loop and
+    the control worker's loop stop on exactly this."""
+    return k >= n_seq and loop[L_STROKE] < 0
 
 
 @njit(nogil=True, cache=True)
@@ -161,7 +195,9 @@ def control_period(k, p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs
     """One control period at t_k = k Tc from the measurements ``m``: sequencer (the positioner
     setpoint), torque controller (outputs in ``o``) and the streamed metrics. Returns the
     setpoint as rig angle α_ref [rad]. The offline simulator and the control worker both call
-    exactly this."""
+    exactly this. Past the sequence's last sample (the settle tail) the last setpoint is held:
+    a hold for the controller and the metrics, the final position error stays that of the
+    sequence's end."""
     Tc = p.Tc
     t = k * Tc
     nseg = kinds.shape[0]
@@ -169,7 +205,8 @@ def control_period(k, p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs
     while seg < nseg - 1 and t >= t1s[seg] - 1e-9:
         seg += 1
     loop[L_SEG] = seg
-    kind = kinds[seg]
+    settling = k >= sequence_samples(t1s[nseg - 1], Tc)
+    kind = HOLD if settling else kinds[seg]
     dur = t1s[seg] - t0s[seg]
     frac = min(max((t - t0s[seg]) / dur, 0.0), 1.0) if dur > 0 else 1.0
     a_ref = a0s[seg] + frac * (a1s[seg] - a0s[seg])
@@ -204,7 +241,8 @@ def control_period(k, p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs
         p_ctrl = m[M_PN]
     if p_ctrl > metrics[MT_PEAK_P]:
         metrics[MT_PEAK_P] = p_ctrl
-    metrics[MT_FINAL_ERR] = abs(a_ref - am) / DEG
+    if not settling:
+        metrics[MT_FINAL_ERR] = abs(a_ref - am) / DEG
     metrics[MT_STEPS] = k + 1
     loop[L_STROKE] = stroke_pending
     loop[L_LAST_RAMP] = last_ramp
@@ -269,16 +307,10 @@ def worker_period_rec(k, pa, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, 
 
 
 @njit(nogil=True, cache=True)
-def run_sequence(p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs, ndirs, n_ctrl,
-                 rng, trace, record, metrics, strokes, x, d) -> None:
-    """Simulate one run over the expanded sequence (angles a0s/a1s in rad of α)."""
-    scratch = np.zeros((6, 16))
-    cs = np.zeros(20)
-    o = np.zeros(8)
-    m = np.zeros(NM)
-    u = np.zeros(NU)
-    pending = np.zeros(NU)
-    loop = np.zeros(NL)
+def run_start(p, prof_a, prof_o, prof_c, rng, x, d, m, u, pending, cs, loop, scratch) -> None:
+    """Set up one run: the shared initial state (physics.md sec. 8.6), the first measurement,
+    the controller's start, the commands in force. Every array is the caller's: the run then
+    goes on in :func:`run_periods`, in one call or in pieces."""
     new_loop_state(loop)
     m0 = initial_state(x, d, p, prof_a, prof_o, prof_c)
     u[U_THREF] = p.alpha_c
@@ -297,16 +329,29 @@ def run_sequence(p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs, ndi
     pending[U_PREF] = u[U_PREF]
     pending[U_DIST] = 1.0
     pending[U_THREF] = p.alpha_c
+
+
+@njit(nogil=True, cache=True)
+def run_periods(k0, k1, p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs, ndirs, rng,
+                trace, row0, record, metrics, strokes, x, d, m, u, pending, cs, o, loop,
+                scratch) -> None:
+    """Control periods ``k0 .. k1-1`` of one run (angles a0s/a1s in rad of α); with ``record``
+    the trace row of period k goes to ``trace[k - row0]``. Sets ``loop[L_DONE]`` when the run
+    is over before ``k1``: it diverged, or the settle tail is done (:func:`settled`)."""
     n_sub = int(p.n_sub)
     io_q = p.io_q > 0.5
-    for k in range(n_ctrl):
+    n_seq = sequence_samples(t1s[t1s.shape[0] - 1], p.Tc)
+    for k in range(k0, k1):
+        if k >= n_seq and loop[L_STROKE] < 0:  # settled(): the last stroke has arrived
+            loop[L_DONE] = 1.0
+            return
         sample(x, d, p, rng, m)
         if io_q:
             io_measurements(m, p)
         a_ref = control_period(k, p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs,
                                ndirs, m, cs, o, loop, metrics, strokes, d[D_ONSTOP] > 0.5)
         if record:
-            tr = trace[k]
+            tr = trace[k - row0]
             measured_trace_row(tr, k * p.Tc, a_ref, m, o, p)
             tr[3] = x[X_TH] / DEG + 0.5 * p.run / DEG
             tr[11] = (x[X_PPN] - P_ATM_PA) / BAR
@@ -337,9 +382,8 @@ def run_sequence(p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs, ndi
                 finite = False
         if not finite or abs(x[X_ALPHA]) > 3.0:
             metrics[MT_STABLE] = 0.0
-            break
-    close_strokes(loop, strokes)
-    metrics[MT_NX] = 0.0
+            loop[L_DONE] = 1.0
+            return
 
 
 @dataclass(frozen=True)
@@ -365,6 +409,7 @@ class SimResult:
     wall_s: float
     sequence: ExpandedSequence
     test_metrics: dict | None = None  # trace_metrics (steps, loops, strokes, endurance)
+    settle_s: float = 0.0  # simulated after the sequence's end (the settle tail)
 
 
 @dataclass
@@ -374,8 +419,13 @@ class _Prepared:
     prof: tuple[np.ndarray, np.ndarray, np.ndarray]
     seq: ExpandedSequence
     seg: tuple[np.ndarray, ...]
-    n_ctrl: int
+    n_ctrl: int  # control periods at most: the sequence's and the settle tail's
     max_torque_nm: float
+    n_seq: int  # control periods of the sequence itself
+
+    @property
+    def tc(self) -> float:
+        return float(self.rec["Tc"])
 
 
 def prepare(spec: RunSpec) -> _Prepared:
@@ -393,34 +443,92 @@ def prepare(spec: RunSpec) -> _Prepared:
         (seq.phi0_deg - half) * DEG, (seq.phi1_deg - half) * DEG,
         seq.dir.astype(np.float64), seq.next_dir.astype(np.float64),
     )
-    # samples at t = 0, Tc, ..., floor(T/Tc) Tc: floor(T f) + 1 of them
-    n_ctrl = math.floor(seq.duration_s / rec["Tc"] + 1e-9) + 1
-    return _Prepared(spec, rec, profile_arrays(profile), seq, seg, n_ctrl, profile.max_torque_nm)
+    # samples at t = 0, Tc, ..., floor(T/Tc) Tc: floor(T f) + 1 of them; a sequence ending
+    # with a ramp gets the settle tail, so that its last stroke can be timed (module doc)
+    n_seq = sequence_samples(seq.duration_s, float(rec["Tc"]))
+    n_tail = round(SETTLE_MAX_S / float(rec["Tc"])) if seq.kind[-1] == RAMP else 0
+    return _Prepared(spec, rec, profile_arrays(profile), seq, seg, n_seq + n_tail,
+                     profile.max_torque_nm, n_seq)
 
 
-def _run(prep: _Prepared, record: bool) -> SimResult:
+class MetricRows(Protocol):
+    """Where :func:`simulate` streams the rows of :data:`METRIC_CHANNELS` when no trace is
+    kept (``valverig.worker.metric_buffer.MetricBuffer`` is one: a scratch file)."""
+
+    def append(self, block: np.ndarray) -> None: ...
+    def array(self) -> np.ndarray: ...
+
+
+ProgressHook = Callable[[float, float], None]  # (simulated s done, simulated s in all)
+
+
+def _run(prep: _Prepared, record: bool, progress: ProgressHook | None = None,
+         metric_rows: MetricRows | None = None) -> SimResult:
     metrics = np.zeros(NMT)
     metrics[MT_MMAX] = prep.max_torque_nm
     metrics[MT_STABLE] = 1.0
     strokes = np.full(prep.seq.n, np.nan)
-    trace = np.full((prep.n_ctrl if record else 1, NTR), np.nan)
+    tc = prep.tc
+    n = prep.n_ctrl
+    rows = record or metric_rows is not None
+    # one compiled call, or pieces of CHUNK_S: the trace rows of a piece land in `block`
+    chunk = max(1, round(CHUNK_S / tc)) if (rows or progress is not None) else n
+    block = np.full((min(chunk, n) if rows else 1, NTR), np.nan)
+    cols = {name: np.full(n, np.nan) for name in TRACE_CHANNELS} if record else None
     x = np.zeros(16)
     d = new_discrete()
     rng = new_rng(prep.spec.options.seed)
+    m = np.zeros(NM)
+    u = np.zeros(NU)
+    pending = np.zeros(NU)
+    cs = np.zeros(20)
+    o = np.zeros(8)
+    loop = np.zeros(NL)
+    scratch = np.zeros((6, 16))
+    total_s = prep.n_seq * tc
     t0 = time.perf_counter()
-    run_sequence(prep.rec, *prep.prof, *prep.seg, prep.n_ctrl, rng, trace, record, metrics,
-                 strokes, x, d)
+    run_start(prep.rec, *prep.prof, rng, x, d, m, u, pending, cs, loop, scratch)
+    k = 0
+    while k < n and loop[L_DONE] < 0.5:
+        k1 = min(k + chunk, n)
+        run_periods(k, k1, prep.rec, *prep.prof, *prep.seg, rng, block, k, rows, metrics,
+                    strokes, x, d, m, u, pending, cs, o, loop, scratch)
+        done = int(metrics[MT_STEPS])
+        if done > k:
+            if cols is not None:
+                for i, name in enumerate(TRACE_CHANNELS):
+                    cols[name][k:done] = block[:done - k, i]
+            if metric_rows is not None:
+                metric_rows.append(_metric_block(block[:done - k], prep))
+        if progress is not None:
+            progress(min(done, prep.n_seq) * tc, total_s)
+        k = k1
+    close_strokes(loop, strokes)
     wall = time.perf_counter() - t0
     steps = int(metrics[MT_STEPS])
     tr = None
     tm = None
-    if record:
-        tr = {name: trace[:steps, i].copy() for i, name in enumerate(TRACE_CHANNELS)}
+    if cols is not None:
+        tr = {name: cols[name][:steps] for name in TRACE_CHANNELS}
         tr["available_torque_nm"] = available_torque_channel(
             tr["time_s"], tr["angle_deg"], prep.seq, prep.spec.positioner)
         tm = trace_metrics(tr, prep.seq)
+    elif metric_rows is not None:
+        kept = metric_rows.array()
+        tm = trace_metrics({c: kept[:, j] for j, c in enumerate(METRIC_CHANNELS)}, prep.seq)
+        del kept
     rm = metrics_from_arrays(metrics, strokes, prep.seq)
-    return SimResult(prep.spec, rm, tr, steps * float(prep.rec["Tc"]), wall, prep.seq, tm)
+    return SimResult(prep.spec, rm, tr, min(steps, prep.n_seq) * tc, wall, prep.seq, tm,
+                     max(steps - prep.n_seq, 0) * tc)
+
+
+def _metric_block(rows: np.ndarray, prep: _Prepared) -> np.ndarray:
+    """The :data:`METRIC_CHANNELS` of trace rows (the available torque computed here, as the
+    worker computes it block by block)."""
+    out = rows[:, _METRIC_COLS].copy()
+    out[:, -1] = available_torque_channel(out[:, 0], out[:, 2], prep.seq,
+                                          prep.spec.positioner)
+    return out
 
 
 def available_torque_channel(t_s, angle_deg, seq: ExpandedSequence,
@@ -432,9 +540,17 @@ def available_torque_channel(t_s, angle_deg, seq: ExpandedSequence,
     return available_torque_nm(angle_deg, seq.dir[i], seq.run_deg, positioner, rated_torque_nm)
 
 
-def simulate(spec: RunSpec | None = None, *, record: bool = True) -> SimResult:
-    """One simulated run; ``record`` keeps the full trace at the control rate."""
-    return _run(prepare(spec or RunSpec()), record)
+def simulate(spec: RunSpec | None = None, *, record: bool = True,
+             progress: ProgressHook | None = None,
+             metric_rows: MetricRows | None = None) -> SimResult:
+    """One simulated run; ``record`` keeps the full trace at the control rate (16 channels,
+    128 bytes a sample: 230 MB an hour at 500 Hz). Without it, the trace metrics
+    (``test_metrics``) need ``metric_rows``, which receives the rows of
+    :data:`METRIC_CHANNELS` piece by piece (48 bytes a sample; a disk-backed store keeps memory
+    flat however long the run); without either, only the streamed metrics are computed.
+    ``progress(done_s, total_s)`` is called every :data:`CHUNK_S` simulated seconds. None of
+    this changes a number: the loop runs in pieces that add up to the one call."""
+    return _run(prepare(spec or RunSpec()), record, progress, metric_rows)
 
 
 def simulate_batch(
@@ -508,6 +624,7 @@ def warm_up() -> None:
 
 
 __all__ = [
-    "HOLD", "RAMP", "TRACE_CHANNELS", "TRACE_UNITS", "RunSpec", "SimOptions", "SimResult",
-    "prepare", "simulate", "simulate_batch", "warm_up",
+    "CHUNK_S", "HOLD", "METRIC_CHANNELS", "RAMP", "SETTLE_MAX_S", "TRACE_CHANNELS",
+    "TRACE_UNITS", "MetricRows", "RunSpec", "SimOptions", "SimResult", "prepare", "settled",
+    "simulate", "simulate_batch", "warm_up",
 ]

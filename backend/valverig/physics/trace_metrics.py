@@ -151,12 +151,14 @@ def trace_metrics(trace: Mapping[str, np.ndarray], seq: ExpandedSequence) -> dic
 
 
 def _json_safe(v):
-    """NaN and infinities become None (JSON has no such numbers; a metric not measured is
-    null)."""
+    """Plain JSON values: NaN and infinities become None (JSON has no such numbers; a metric
+    not measured is null), numpy scalars Python ones (``json`` cannot write a numpy bool)."""
     if isinstance(v, dict):
         return {k: _json_safe(x) for k, x in v.items()}
     if isinstance(v, list | tuple):
         return [_json_safe(x) for x in v]
+    if isinstance(v, np.bool_):
+        return bool(v)
     if isinstance(v, float | np.floating):
         return float(v) if math.isfinite(v) else None
     if isinstance(v, np.integer):

@@ -7,6 +7,10 @@ realtime: the absolute deadline), check the interlocks, run ``control_period``, 
 command frame, buffer the trace row. The trace goes to a writer thread in blocks of at most
 0.1 s, so a slow database never stalls the loop. After the sequence: a depressurise phase
 (pump unloaded, relief vented), then the criteria and the verdict.
+
+The loop runs ``prep.n_ctrl`` periods at most: the sequence's and, after a sequence ending
+with a ramp, the settle tail of ``valverig.physics.simulate`` (the last setpoint held until the
+last stroke has arrived, at most 2 s), stopping on the same condition as the offline loop.
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ from ..physics.simulate import (
     close_strokes,
     new_loop_state,
     prepare,
+    settled,
     worker_period_rec,
 )
 from ..physics.state import M_ALPHA, M_PANN, M_PCAP, M_PN, M_PS, M_TORQUE, NM
@@ -311,6 +316,8 @@ class RunExecutor:
             t0_unix = time.time() + (t0 - time.monotonic())
             self._counter_at = max(t0, time.monotonic())
             for k in range(prep.n_ctrl):
+                if settled(k, prep.n_seq, loop):
+                    break  # the settle tail after the sequence is over (as offline)
                 deadline = t0 + k * tc
                 try:
                     s = self._wait_sample(k + 1, deadline)
@@ -351,7 +358,8 @@ class RunExecutor:
                 reason = inter.check(
                     cap_bar=s.cap_bar, annulus_bar=s.annulus_bar, source_bar=s.source_bar,
                     torque_nm=s.torque_nm, angle_deg=s.angle_deg,
-                    ramp=kinds[int(loop[0])] == 1, torque_error_nm=o[O_MREF] - o[O_MFEED])
+                    ramp=kinds[int(loop[0])] == 1 and k < prep.n_seq,
+                    torque_error_nm=o[O_MREF] - o[O_MFEED])
                 if reason:
                     raise AbortError(reason)
                 n_block += 1

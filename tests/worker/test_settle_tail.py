@@ -1,0 +1,48 @@
+"""The settle tail over CAN: a run whose last stroke lags the end of its sequence goes on,
+holding the last setpoint, until the valve arrives, in the worker exactly as offline
+(``valverig.physics.simulate``, audit item 3)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fakes import MemorySink
+
+from valverig.bus.factory import open_bus
+from valverig.bus.simnode import SimulatedRigNode
+from valverig.physics import RunSpec, SimOptions, simulate
+from valverig.physics.simulate import prepare
+from valverig.worker.link import RigLink
+from valverig.worker.runner import RunExecutor
+
+
+@pytest.fixture
+def rig(request):
+    channel = f"t-settle-{request.node.name}"
+    node = SimulatedRigNode(channel, pacing="lockstep").start()
+    link = RigLink(open_bus("virtual", channel))
+    yield node, link
+    link.close()
+    node.stop()
+
+
+def test_the_worker_times_the_last_stroke_after_the_sequence_as_offline(rig):
+    node, link = rig
+    # strategy A, seed 2: the valve is 0.9 deg short of closed when the close ramp ends
+    spec = RunSpec(strategy="flow_control", options=SimOptions(seed=2))
+    sink = MemorySink()
+    out = RunExecutor(link, pacing="lockstep", node=node).execute(1, spec, sink)
+    assert out.status == "finished", out.abort_reason
+    offline = simulate(spec)
+    assert offline.settle_s > 0.0
+    n_seq = prepare(spec).n_seq
+    tr = sink.writer.trace()
+    assert len(tr["time_s"]) == out.samples == len(offline.trace["time_s"]) > n_seq
+    np.testing.assert_array_equal(tr["torque_nm"], offline.trace["torque_nm"])
+    np.testing.assert_array_equal(tr["angle_deg"], offline.trace["angle_deg"])
+    times = out.metrics["stroke_times_s"]
+    assert times == offline.metrics.stroke_times_s and None not in times
+    assert [s["stroke_time_s"] for s in out.metrics["strokes"]] == [
+        s["stroke_time_s"] for s in offline.test_metrics["strokes"]]
+    assert out.metrics["torque_rms_error_pct"] == offline.metrics.torque_rms_error_pct
+    assert out.metrics["final_position_error_deg"] == offline.metrics.final_position_error_deg
