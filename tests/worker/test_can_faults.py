@@ -147,3 +147,32 @@ def test_a_babbling_node_saturates_the_bus_and_the_run_aborts_with_a_bus_fault(r
         time.sleep(0.01)
     assert node.watchdog_tripped and node.mode != Mode.RUN
     node.faults.babble = False
+
+
+def test_a_stalled_node_is_waited_for_in_lockstep_not_taken_for_a_lost_frame(rig):
+    """A sample made 0.4 s late (a thread stalled by a long garbage collection or a starved
+    CPU; the lockstep wait for a lost frame is 0.25 s) is waited for: the run stays
+    identical to the offline simulation."""
+    import numpy as np
+
+    from valverig.physics import simulate
+    from valverig.worker.runner import LOCKSTEP_MISS_S
+
+    node, link = rig
+    real_send = node._send_measurement
+    stalled: list[int] = []
+
+    def stall_once(first: bool = False) -> None:
+        if node.periods == 200 and not stalled:
+            stalled.append(node.periods)
+            time.sleep(LOCKSTEP_MISS_S + 0.15)
+        real_send(first=first)
+
+    node._send_measurement = stall_once
+    spec = RunSpec(sequence=SEQ)
+    sink = MemorySink()
+    out = RunExecutor(link, pacing="lockstep", node=node).execute(5, spec, sink)
+    assert stalled and out.status == "finished", out.abort_reason
+    offline = simulate(spec)
+    np.testing.assert_array_equal(sink.writer.trace()["torque_nm"], offline.trace["torque_nm"])
+    assert out.metrics["torque_rms_error_pct"] == offline.metrics.torque_rms_error_pct

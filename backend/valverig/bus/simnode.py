@@ -101,6 +101,8 @@ class SimulatedRigNode:
         self.periods = 0
         self.safe_since: float | None = None
         self._fault_rng = random.Random(12345)
+        self.last_made_sample: int | None = None
+        self.last_dropped_sample: int | None = None
 
     # lifecycle -----------------------------------------------------------------------------
     def start(self) -> SimulatedRigNode:
@@ -162,6 +164,7 @@ class SimulatedRigNode:
         self._loaded = True
         self.periods = 0
         self.safe_since = None
+        self.last_made_sample = self.last_dropped_sample = None
         self._last_rx = time.monotonic()
         # the arming sample (counter 0) initialises the controller with Mref(0), as offline;
         # sample 1 is the measurement at t = 0
@@ -187,14 +190,24 @@ class SimulatedRigNode:
         if self.faults.delay_s > 0.0:
             time.sleep(self.faults.delay_s)
         drop = self.faults.drop_fraction
+        dropped = False
         if not (drop > 0.0 and self._fault_rng.random() < drop):
             self._send(self._codec.motion(angle_deg=angle_out_deg(m[M_ALPHA], self._run),
                                           torque_nm=m[M_TORQUE] + self.faults.torque_offset_nm,
                                           sample=n))
+        else:
+            dropped = True
         if not (drop > 0.0 and self._fault_rng.random() < drop):
             self._send(self._codec.pressures(cap_bar=m[M_PCAP] / BAR + off,
                                              annulus_bar=m[M_PANN] / BAR + off,
                                              source_bar=source / BAR + off, sample=n))
+        else:
+            dropped = True
+        # what a lockstep worker in this process asks when a sample is late: lost on the
+        # bus, or not made yet (a stalled thread, a long garbage collection)
+        if dropped:
+            self.last_dropped_sample = n
+        self.last_made_sample = n
 
     def _send_status(self) -> None:
         if self.faults.silent:

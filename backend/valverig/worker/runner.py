@@ -179,21 +179,44 @@ class RunExecutor:
         if self.safe_command_at is None:
             self.safe_command_at = time.time()
 
+    def _sample_coming(self, expect: int) -> bool:
+        """Lockstep with the simulated node in this process: whether sample ``expect`` is
+        still to come (not made yet, or made and sent) rather than lost on the bus. A thread
+        stalled for a quarter of a second (a long garbage collection, a starved CPU) must
+        not turn into a lost sample: the run would then differ from ``valverig simulate``.
+        Without the node (another process, real hardware), a late sample counts as lost."""
+        node = self.node
+        if node is None or not hasattr(node, "last_made_sample"):
+            return False
+        made = node.last_made_sample
+        if made is None:
+            return True  # nothing made since the run was loaded
+        ahead = (expect - made) & 0xFFFF
+        if 0 < ahead < 0x8000:
+            return True  # not made yet
+        dropped = node.last_dropped_sample
+        return dropped is None or (dropped - expect) & 0xFFFF != 0
+
     def _wait_sample(self, expect: int, deadline: float | None) -> Sample:
         """Sample ``expect`` (lockstep) or the newest one by ``deadline`` (realtime)."""
         q = self.link.samples
         if self.pacing == "lockstep":
             # block on the queue: a thread woken by the frame costs ~10 us here, while
             # polling (even yielding) makes the bus threads wait for the GIL
-            end = time.monotonic() + LOCKSTEP_MISS_S
+            start = time.monotonic()
+            end = start + LOCKSTEP_MISS_S
             while True:
-                left = end - time.monotonic()
+                now = time.monotonic()
+                left = end - now
                 if left <= 0:
+                    if self._sample_coming(expect) and now - start < LOCKSTEP_TIMEOUT_S:
+                        end = now + LOCKSTEP_MISS_S  # late, not lost: a lockstep run waits
+                        continue
                     raise _NoSampleError
                 try:
                     s = q.get(timeout=left)
                 except queue.Empty:
-                    raise _NoSampleError from None
+                    continue  # late or lost: decided above
                 d = (s.counter - expect) & 0xFFFF
                 if d == 0:
                     return s
