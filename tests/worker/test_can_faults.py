@@ -176,3 +176,42 @@ def test_a_stalled_node_is_waited_for_in_lockstep_not_taken_for_a_lost_frame(rig
     offline = simulate(spec)
     np.testing.assert_array_equal(sink.writer.trace()["torque_nm"], offline.trace["torque_nm"])
     assert out.metrics["torque_rms_error_pct"] == offline.metrics.torque_rms_error_pct
+
+
+def _hold_the_gil(seconds: float) -> None:
+    """Stop every Python thread of the process for about ``seconds``, as a long garbage
+    collection does: one C call that never releases the GIL."""
+    n = 1_000_000
+    t0 = time.monotonic()
+    sum(range(n))
+    per = max(time.monotonic() - t0, 1e-6) / n
+    sum(range(int(seconds / per)))
+
+
+def test_a_stall_of_the_whole_process_neither_trips_the_watchdog_nor_changes_the_run(rig):
+    """Worker, node and bus threads all stopped for 0.5 s (more than the node's 300 ms
+    watchdog and the 0.25 s lockstep wait): the run finishes identical to the offline one."""
+    import numpy as np
+
+    from valverig.physics import simulate
+
+    node, link = rig
+    stalls: list[float] = []
+
+    def stall() -> None:
+        end = time.monotonic() + 60.0
+        while node.periods < 300 and time.monotonic() < end:
+            time.sleep(0.002)
+        t0 = time.monotonic()
+        _hold_the_gil(0.5)
+        stalls.append(time.monotonic() - t0)
+
+    threading.Thread(target=stall, daemon=True).start()
+    spec = RunSpec(sequence=SEQ)
+    sink = MemorySink()
+    out = RunExecutor(link, pacing="lockstep", node=node).execute(6, spec, sink)
+    assert stalls and stalls[0] > 0.4
+    assert out.status == "finished", out.abort_reason
+    assert not node.watchdog_tripped
+    offline = simulate(spec)
+    np.testing.assert_array_equal(sink.writer.trace()["torque_nm"], offline.trace["torque_nm"])

@@ -52,6 +52,8 @@ from .codec import Codec, Command, Distributor, Heartbeat, Mode
 from .factory import open_bus
 
 WATCHDOG_S = 0.3
+# the node's loop comes round every few milliseconds; a longer gap is its own stall
+OWN_STALL_S = 0.05
 STATUS_PERIOD_S = 0.01
 HEARTBEAT_PERIOD_S = 0.1
 
@@ -291,7 +293,7 @@ class SimulatedRigNode:
     def _run(self) -> None:
         state = {"status": 0.0, "hb": 0.0}
         next_t = time.monotonic()
-        last_safe_advance = time.monotonic()
+        last_safe_advance = last_iter = time.monotonic()
         while not self._stop.is_set():
             with self._lock:
                 spec, self._pending_spec = self._pending_spec, None
@@ -310,6 +312,12 @@ class SimulatedRigNode:
                     time.sleep(min(left, 0.005))
                 msg = self._bus.recv(timeout=0.0)
             now = time.monotonic()
+            if now - last_iter > OWN_STALL_S:
+                # this thread itself did not run (a long garbage collection stops every
+                # thread of the process, the worker's too): that is not the worker's
+                # silence, which the watchdog judges only while the node is running
+                self._last_rx = min(now, self._last_rx + (now - last_iter))
+            last_iter = now
             while msg is not None:
                 frame = self._codec.decode(msg)
                 if isinstance(frame, Command):
