@@ -106,8 +106,9 @@ def test_simulate_json_of_an_unstable_run(tmp_path):
     assert floor == pytest.approx(250.0 * 0.1714, rel=2e-3)  # τ(+45 deg), physics.md sec. 10
     assert rig.seal_friction_kinetic_n == 250.0
     warning = [ln for ln in res.output.splitlines() if ln.startswith("warning:")]
-    assert len(warning) == 1 and "friction floor of 43 N·m" in warning[0]
-    assert "cannot emulate" in warning[0]
+    # one line per reason: the rig's friction, and strategy B's oil-only node at s_M 0.002
+    assert len(warning) == 2 and "friction floor of 43 N·m" in warning[0]
+    assert "cannot emulate" in warning[0] and "nearly oil-only" in warning[1]
 
 
 # item 2: the default actuator sized to the whole curve ----------------------------------------
@@ -331,3 +332,35 @@ def test_error_line_keeps_distinct_issues_in_order():
     err = ProfileError([a, b, a])
     assert cli_sim.error_line(err) == f"{a}; {b}"
     assert cli_sim.error_line(ValueError("x; y; x")) == "x; y"
+
+
+def test_strategy_b_warns_about_torques_below_its_pressure_floor(tmp_path):
+    from valverig.physics.emulation_range import strategy_b_limits
+
+    rig = RigParameters(pressure_limit_bar=400)
+    for name in ("paper-nominal", "table1-min", "table1-nominal", "table1-max"):
+        assert strategy_b_limits(builtin_profile(name), rig) == []
+    light_close = _csv(tmp_path, "c7", "0,5000,714\n45,2000,286\n90,5000,714\n")
+    tiny = _csv(tmp_path, "c200", "0,200,200\n45,100,100\n90,200,200\n")
+    for f, expected in ((light_close, "pressure floor (11.3 bar g): on the closing run"),
+                        (tiny, "nearly oil-only")):
+        _, warnings = cli_sim.cli_run_spec(profile=str(f), strategy="pressure_limitation",
+                                           cycles=1, seed=1, pressure_limit_bar=250.0)
+        assert any(expected in w for w in warnings), warnings
+        _, a_warnings = cli_sim.cli_run_spec(profile=str(f), strategy="flow_control",
+                                             cycles=1, seed=1, pressure_limit_bar=250.0)
+        assert not any("pressure floor" in w for w in a_warnings)
+
+
+def test_strategy_a_starts_within_the_pressure_limit(tmp_path):
+    # 8000 N·m needs 244.5 bar: within the limit, but with A's 10-bar cap back-pressure the
+    # start state had put the annulus at 267 bar
+    f = _csv(tmp_path, "u8000", "0,8000,8000\n45,3000,3000\n90,6400,5120\n")
+    spec, _ = cli_sim.cli_run_spec(profile=str(f), strategy="flow_control", cycles=1, seed=1,
+                                   pressure_limit_bar=250.0)
+    from dataclasses import replace
+
+    r = simulate(replace(spec, sequence=[Hold(duration_s=0.2)]), record=True)
+    for ch in ("pressure_annulus_bar", "pressure_cap_bar", "pressure_bar"):
+        assert r.trace[ch][0] <= 250.0 + 1e-9, ch
+    assert r.metrics.peak_pressure_bar <= 250.0 + 1e-9

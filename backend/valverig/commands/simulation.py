@@ -137,6 +137,10 @@ def cli_run_spec(*, profile: str, strategy: str, cycles: int, seed: int,
             f"own friction floor of {floor:.0f} N·m (its seals' {rig.seal_friction_kinetic_n:g}"
             " N kinetic friction on the shortest lever arm): the rig cannot emulate torques "
             "that small, expect errors larger than the torque itself")
+    if strategy == "pressure_limitation":
+        from ..physics.emulation_range import strategy_b_limits
+
+        warnings += strategy_b_limits(prof, rig)
     if sequence is not None:
         from ..physics.sequence import parse_sequence
 

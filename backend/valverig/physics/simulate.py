@@ -153,6 +153,11 @@ def initial_state(x, d, p, prof_a, prof_o, prof_c) -> float:
         x[X_PS] = p.P_set
         x[X_PCAP] = 10.0e5
         x[X_PANN] = (p.A_cap * x[X_PCAP] - F) / p.A_ann
+        if x[X_PANN] > p.P_max:
+            # a profile near the limit: the same equilibrium with less cap back-pressure,
+            # not an annulus above the safety relief
+            x[X_PANN] = p.P_max
+            x[X_PCAP] = max(0.0, (F + p.A_ann * p.P_max) / p.A_cap)
     else:
         x[X_PN] = -F / p.A_ann
     d[D_STUCK_R] = 1.0
