@@ -88,6 +88,14 @@ def test_default_campaign_has_the_papers_eight_rows(client):
     ({"chunk_size": 0}, ["body", "chunk_size"], "greater than or equal"),
     ({"colour": "red"}, ["body", "colour"], "Extra inputs"),
     ({"samples_per_row": 1.5}, ["body", "samples_per_row"], "integer"),
+    # the default actuator scaled 500-fold leaves its parameters' ranges: 422, not a 500
+    ({"rig_parameters": {"nominal_torque_nm": 10}},
+     ["body", "rig_parameters", "nominal_torque_nm"], "cannot be sized"),
+    # JSON types, as every body: `true` is no number, 4096.0 no count
+    ({"rig_parameters": {"accumulator_kappa": True}},
+     ["body", "rig_parameters", "accumulator_kappa"], "number"),
+    ({"rig_parameters": {"encoder_counts": 4096.0}},
+     ["body", "rig_parameters", "encoder_counts"], "integer"),
 ])
 def test_create_campaign_rejects_bad_input_naming_the_field(client, db, patch, loc, needle):
     before = _counts(db)

@@ -348,6 +348,8 @@ def sign_in(factory: sessionmaker[Session], *, username: str, password: str, add
     own transaction, so a refused sign-in still counts; the Argon2 check runs outside any
     transaction (it takes tens of milliseconds and must not hold SQLite's write lock).
     """
+    if "\x00" in username:  # no such name can exist (nor be stored in PostgreSQL)
+        raise InvalidError([Issue(("username",), "must not contain a NUL character (U+0000)")])
     username = username[:200]
     address = (address or "unknown")[:64]
     with transaction(factory) as s:

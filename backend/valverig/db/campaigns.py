@@ -18,7 +18,7 @@ from sqlalchemy.orm import Session, undefer
 
 from valverig.physics import campaign as pc
 from valverig.physics.default_actuator import default_positioner
-from valverig.physics.errors import Issue, PhysicsError, ReachError, SequenceError
+from valverig.physics.errors import Issue, PhysicsError, ProfileError, ReachError, SequenceError
 from valverig.physics.parameters import ControllerSettings, PositionerParameters, RigParameters
 from valverig.physics.profiles import BUILTIN_SCALES, builtin_profile, check_reach, fmt_number
 from valverig.version import SOFTWARE_VERSION
@@ -148,7 +148,9 @@ def create(session: Session, *, name: str, description: str = "", profile_id: in
         rig = rigs_svc.parameters_of(rigs_svc.get_by_name(session, rig_name))
     if rig_parameters:
         try:
-            rig = RigParameters(**{**rig.model_dump(), **rig_parameters})
+            # JSON types, as every body (strict: `true` is no number, 4096.0 no count)
+            rig = RigParameters.model_validate({**rig.model_dump(), **rig_parameters},
+                                               strict=True)
         except ValidationError as err:
             raise InvalidError(issues_from_validation(err, "rig_parameters")) from err
         except TypeError as err:
@@ -172,7 +174,14 @@ def create(session: Session, *, name: str, description: str = "", profile_id: in
                                     f"the rig cannot reach the profile: {i.reason}"))
         raise InvalidError(issues, type="rig_cannot_reach") from err
     if positioner is None:
-        positioner = default_positioner(profile, rig)
+        try:
+            positioner = default_positioner(profile, rig)
+        except ProfileError as err:
+            field = ("rig_parameters", "nominal_torque_nm") if rig_parameters and \
+                "nominal_torque_nm" in rig_parameters else \
+                ("profile_id",) if profile_id is not None else ("rig",)
+            raise InvalidError([Issue(field, i.reason) for i in err.issues],
+                               type="no_simulated_actuator") from err
     try:
         seq = pc.normalise_sequence(sequence or [{"type": "stroke"}])
         from valverig.physics.sequence import expand, parse_sequence

@@ -13,7 +13,7 @@ from sqlalchemy.orm import Session, undefer
 
 from valverig.criteria import Criteria
 from valverig.physics.default_actuator import default_positioner
-from valverig.physics.errors import Issue, ReachError
+from valverig.physics.errors import Issue, ProfileError, ReachError
 from valverig.physics.parameters import ControllerSettings, PositionerParameters
 from valverig.physics.profiles import check_reach
 from valverig.physics.sequence import NOMINAL_SPEED_DEG_S, RAMP, expand, parse_sequence
@@ -73,7 +73,12 @@ def job_checks(session: Session, *, job: Job, rig: Rig, control_rate_hz: float) 
         positioner: PositionerParameters | None = PositionerParameters.model_validate(
             device.simulation)
     elif rig.simulated:
-        positioner = default_positioner(profile, rig_params)
+        try:
+            positioner = default_positioner(profile, rig_params)
+        except ProfileError as err:
+            raise InvalidError([Issue(("job_id",), f"job {job.id}: {i.reason}")
+                                for i in err.issues], where="path",
+                               type="no_simulated_actuator") from err
     else:
         positioner = None
     if positioner is None:

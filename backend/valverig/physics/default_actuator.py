@@ -15,6 +15,7 @@ from functools import lru_cache
 import numpy as np
 
 from .actuator_torque import available_torque_nm
+from .errors import Issue, ProfileError
 from .kinematics import opening_to_alpha_rad, tau_m
 from .parameters import PositionerParameters, RigParameters
 from .profiles import TorqueProfile, builtin_profile
@@ -77,8 +78,27 @@ def actuator_scale(profile: TorqueProfile, rig: RigParameters) -> float:
 
 
 def default_positioner(profile: TorqueProfile, rig: RigParameters) -> PositionerParameters:
-    """The default simulated actuator and positioner scaled by :func:`actuator_scale`."""
-    return PositionerParameters().scaled(actuator_scale(profile, rig))
+    """The default simulated actuator and positioner scaled by :func:`actuator_scale`.
+
+    Raises :class:`ProfileError` (naming ``profile``) when there is none: a profile without
+    torque, or a torque class so far from the rig's that the scaled actuator leaves the
+    parameter ranges of :class:`PositionerParameters` (a 1-N·m valve, a rig rated 10 N·m)."""
+    s0 = profile.max_torque_nm / rig.nominal_torque_nm
+    if not (s0 > 0.0 and math.isfinite(s0)):
+        raise ProfileError([Issue(("profile",), (
+            f"profile {profile.name!r} has no torque (max {profile.max_torque_nm:g} N·m): "
+            "there is no simulated actuator to size for it, and nothing to emulate"))])
+    try:
+        scaled = PositionerParameters().scaled(actuator_scale(profile, rig))
+        # model_copy does not validate: the scaled values must be in range too
+        return PositionerParameters.model_validate(scaled.model_dump())
+    except (ValueError, ArithmeticError) as err:
+        reason = err.errors()[0]["msg"] if hasattr(err, "errors") else str(err)
+        raise ProfileError([Issue(("profile",), (
+            f"the default simulated actuator cannot be sized for profile {profile.name!r} "
+            f"(max {profile.max_torque_nm:g} N·m) on a rig of torque class "
+            f"{rig.nominal_torque_nm:g} N·m: the scaled actuator is out of range ({reason}); "
+            "give the device its own simulation parameters"))]) from None
 
 
 def rig_friction_floor_nm(rig: RigParameters, run_deg: float) -> float:

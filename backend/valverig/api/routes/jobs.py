@@ -25,6 +25,7 @@ from valverig.api.security import CurrentPrincipal, require
 from valverig.criteria import Criteria
 from valverig.db import jobs as svc
 from valverig.db import runs as runs_svc
+from valverig.db.errors import ServiceError
 from valverig.db.models import Job
 from valverig.physics.sizing import DEFAULT_SAFETY_FACTOR
 
@@ -121,7 +122,11 @@ def job_checks(job_id: IdPath, session: SessionDep, settings: SettingsDep,
     only registered rig), as queueing would make them; ``refused`` lists what would refuse
     the run without an override."""
     row = svc.get(session, job_id)
-    rig_row = runs_svc.pick_rig(session, rig)
+    try:
+        rig_row = runs_svc.pick_rig(session, rig)
+    except ServiceError as err:
+        err.where = "query"  # here the rig is a query parameter, not a body field
+        raise
     return JobChecks.model_validate(runs_svc.job_checks(
         session, job=row, rig=rig_row, control_rate_hz=settings.control_rate_hz))
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from typing import Annotated
+from urllib.parse import quote
 
 from fastapi import APIRouter, Depends, Query, Request, Response, status
 from fastapi.responses import PlainTextResponse
@@ -21,7 +22,7 @@ from valverig.api.schemas.profiles import (
 )
 from valverig.api.security import require
 from valverig.db import profiles as svc
-from valverig.db.errors import InvalidError, TooLargeError
+from valverig.db.errors import InvalidError, ServiceError, TooLargeError
 from valverig.db.models import Profile
 from valverig.physics.errors import Issue
 from valverig.physics.profiles import TorqueProfile
@@ -157,16 +158,25 @@ def import_profile(
         raise InvalidError([Issue(("name",), "must not be blank")], where="query")
     if not valve_type:
         raise InvalidError([Issue(("valve_type",), "must not be blank")], where="query")
-    profile = svc.build_profile_from_csv(text, name=name, description=description,
-                                         valve_type=valve_type, delimiter=DELIMITERS[delimiter],
-                                         decimal=DECIMALS[decimal])
-    latest = svc.latest_version(session, profile.name)
-    if latest is not None and new_version:
-        base = svc.list_(session, name=profile.name, latest_only=True, include_retired=True)[0]
-        row = svc.new_version(session, base_id=base[0][0].id, profile=profile, if_match=None,
-                              source="csv")
-    else:
-        row = svc.create(session, profile=profile, source="csv")
+    try:
+        profile = svc.build_profile_from_csv(text, name=name, description=description,
+                                             valve_type=valve_type,
+                                             delimiter=DELIMITERS[delimiter],
+                                             decimal=DECIMALS[decimal])
+        latest = svc.latest_version(session, profile.name)
+        if latest is not None and new_version:
+            base = svc.list_(session, name=profile.name, latest_only=True,
+                             include_retired=True)[0]
+            row = svc.new_version(session, base_id=base[0][0].id, profile=profile,
+                                  if_match=None, source="csv")
+        else:
+            row = svc.create(session, profile=profile, source="csv")
+    except ServiceError as err:
+        # the name, the description and the parser's options come in the query here
+        if err.where == "body" and err.issues and all(
+                i.loc and i.loc[0] in IMPORT_QUERY_FIELDS for i in err.issues):
+            err.where = "query"
+        raise
     audit.target("profiles", row.id, name=row.name, version=row.version)
     response.headers["ETag"] = etag(row.version)
     response.headers["Location"] = f"/api/v1/profiles/{row.id}"
@@ -202,11 +212,25 @@ def new_profile_version(profile_id: IdPath, body: ProfileUpdate, session: Sessio
             dependencies=[require("viewer")])
 def profile_csv(profile_id: IdPath, session: SessionDep) -> PlainTextResponse:
     row = svc.get(session, profile_id)
-    filename = f"{row.name}-v{row.version}.csv".replace('"', "")
     return PlainTextResponse(
         svc.to_torque_profile(row).to_csv(), media_type="text/csv; charset=utf-8",
-        headers={"Content-Disposition": f'attachment; filename="{filename}"'},
+        headers={"Content-Disposition": attachment(f"{row.name}-v{row.version}.csv")},
     )
+
+
+IMPORT_QUERY_FIELDS = frozenset({"name", "description", "valve_type", "delimiter", "decimal",
+                                 "new_version"})
+
+
+def attachment(filename: str) -> str:
+    """A Content-Disposition for any name (RFC 6266): an ASCII ``filename`` with anything
+    else replaced by ``_``, and the real name UTF-8 percent-encoded in ``filename*`` (RFC
+    5987). A profile's name may hold any Unicode text, a line break too, none of which a
+    header can carry as it is."""
+    ascii_name = "".join(c if 32 <= ord(c) < 127 and c not in '"\\;' else "_"
+                         for c in filename)
+    return (f'attachment; filename="{ascii_name}"; '
+            f"filename*=UTF-8''{quote(filename, safe='')}")
 
 
 @router.post("/{profile_id}/retire", response_model=ProfileSummary,

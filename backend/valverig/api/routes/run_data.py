@@ -86,7 +86,9 @@ def _after_seq(last_event_id: str | None) -> int:
         value = int(last_event_id.strip())
     except ValueError:
         value = -2
-    if value < -1:
+    # a chunk's seq is a database integer: beyond it no chunk exists (and the query with it
+    # would overflow the driver mid-stream)
+    if value < -1 or value > 2_147_483_647:
         raise InvalidError([Issue(("Last-Event-ID",), f"{last_event_id!r} is not an event id "
                                   "of this stream (the seq of a trace chunk)")], where="header")
     return value

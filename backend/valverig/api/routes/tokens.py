@@ -17,7 +17,7 @@ from valverig.api.schemas.common import Page
 from valverig.api.security import CurrentPrincipal, require
 from valverig.auth.roles import at_least
 from valverig.db import accounts
-from valverig.db.errors import ForbiddenError
+from valverig.db.errors import ForbiddenError, ServiceError
 from valverig.db.models import ApiToken
 from valverig.physics.errors import Issue
 
@@ -48,7 +48,11 @@ def list_tokens(
         raise ForbiddenError([Issue(("user",), "only an admin lists other users' tokens")],
                              where="query")
     if user is not None:
-        user_id: int | None = accounts.get_user_by_name(session, user).id
+        try:
+            user_id: int | None = accounts.get_user_by_name(session, user).id
+        except ServiceError as err:
+            err.where = "query"
+            raise
     else:
         user_id = None if is_admin else principal.user_id
     rows, total = accounts.list_tokens(session, user_id=user_id,

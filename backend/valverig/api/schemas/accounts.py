@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, SecretStr
+from pydantic import ConfigDict, Field, SecretStr
 
 from valverig.auth.passwords import MAX_LENGTH, MIN_LENGTH
 from valverig.auth.roles import Role
@@ -18,13 +18,20 @@ UserName = Annotated[str, Field(pattern=USER_NAME_PATTERN, examples=["jdoe"])]
 Password = Annotated[SecretStr, Field(min_length=MIN_LENGTH, max_length=MAX_LENGTH)]
 
 
-class UserCreate(StrictModel):
+class _Credentials(StrictModel):
+    """Bodies with a password or a user name: taken exactly as typed (a password's spaces are
+    part of it, and every sign-in compares what it got; a name has no spaces to trim)."""
+
+    model_config = ConfigDict(str_strip_whitespace=False)
+
+
+class UserCreate(_Credentials):
     name: UserName
     role: Role
     password: Password
 
 
-class UserUpdate(StrictModel):
+class UserUpdate(_Credentials):
     role: Role | None = None
     disabled: bool | None = None
     password: Password | None = None
@@ -45,7 +52,7 @@ class LoginToken(PublicModel):
     expires_at: UtcDatetime
 
 
-class SessionSignIn(StrictModel):
+class SessionSignIn(_Credentials):
     username: str = Field(min_length=1, max_length=200)
     password: SecretStr = Field(min_length=1, max_length=MAX_LENGTH)
 
@@ -66,7 +73,7 @@ class SessionPublic(PublicModel):
                                         "(also in the valverig_csrf cookie)")
 
 
-class TokenCreate(StrictModel):
+class TokenCreate(_Credentials):
     name: str = Field(min_length=1, max_length=200, examples=["acceptance-script"])
     role: Role | None = Field(None, description="at most the creator's role; default: theirs")
     expires_days: float = Field(90.0, gt=0, le=MAX_TOKEN_DAYS)

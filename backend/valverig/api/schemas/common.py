@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Annotated, Any, Generic, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, field_validator
+from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, SecretStr, field_validator
 
 # every timestamp leaves the service as ISO 8601 with an explicit offset (+00:00)
 UtcDatetime = Annotated[
@@ -23,6 +23,8 @@ DbId = Annotated[int, Field(ge=1, le=MAX_ID)]
 
 
 def _has_nul(value: object) -> bool:
+    if isinstance(value, SecretStr):
+        value = value.get_secret_value()
     if isinstance(value, str):
         return "\x00" in value
     if isinstance(value, list | tuple | set | frozenset):
