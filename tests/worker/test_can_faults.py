@@ -181,7 +181,7 @@ def test_a_stalled_node_is_waited_for_in_lockstep_not_taken_for_a_lost_frame(rig
 def _hold_the_gil(seconds: float) -> None:
     """Stop every Python thread of the process for about ``seconds``, as a long garbage
     collection does: one C call that never releases the GIL."""
-    n = 1_000_000
+    n = 3_000_000
     t0 = time.monotonic()
     sum(range(n))
     per = max(time.monotonic() - t0, 1e-6) / n
@@ -189,7 +189,7 @@ def _hold_the_gil(seconds: float) -> None:
 
 
 def test_a_stall_of_the_whole_process_neither_trips_the_watchdog_nor_changes_the_run(rig):
-    """Worker, node and bus threads all stopped for 0.5 s (more than the node's 300 ms
+    """Worker, node and bus threads all stopped for about 0.8 s (more than the node's 300 ms
     watchdog and the 0.25 s lockstep wait): the run finishes identical to the offline one."""
     import numpy as np
 
@@ -203,14 +203,14 @@ def test_a_stall_of_the_whole_process_neither_trips_the_watchdog_nor_changes_the
         while node.periods < 300 and time.monotonic() < end:
             time.sleep(0.002)
         t0 = time.monotonic()
-        _hold_the_gil(0.5)
+        _hold_the_gil(0.8)  # aimed high: the calibration of the C loop varies with load
         stalls.append(time.monotonic() - t0)
 
     threading.Thread(target=stall, daemon=True).start()
     spec = RunSpec(sequence=SEQ)
     sink = MemorySink()
     out = RunExecutor(link, pacing="lockstep", node=node).execute(6, spec, sink)
-    assert stalls and stalls[0] > 0.4
+    assert stalls and stalls[0] > 0.35
     assert out.status == "finished", out.abort_reason
     assert not node.watchdog_tripped
     offline = simulate(spec)
