@@ -25,14 +25,10 @@ from valverig.physics import positioner as pos
 from valverig.physics import safe_state as ss
 from valverig.physics.kinematics import tau_m
 from valverig.physics.parameters import PositionerParameters, RigParameters
-from valverig.physics.plant import derivatives, plant_advance
+from valverig.physics.plant import plant_advance
 from valverig.physics.sequence import MIN_DWELL_S, Cycles
-from valverig.physics.simulate import initial_state, prepare
 from valverig.physics.state import (
     D_MC,
-    NU,
-    U_DIST,
-    U_PREF,
     U_SAFE,
     U_THREF,
     X_ALPHA,
@@ -83,16 +79,9 @@ def test_float_residual_at_nominal_speed_from_the_plant_laws():
 def _vented_b_plant():
     """The B plant at the shared initial state (sec. 8.6), then 2 s in the safe state: the
     node is vented and the distributor floats."""
-    prep = prepare(RunSpec(strategy="pressure_limitation"))
-    p = prep.rec
-    x, d = np.zeros(16), np.zeros(24)
-    initial_state(x, d, p, *prep.prof)
-    u = np.zeros(NU)
-    u[U_DIST] = 1.0
-    u[U_PREF] = x[X_PN] - p["Q_pump"] / p["k_rv"]
-    u[U_THREF] = p["alpha_c"]
-    scratch = np.zeros((6, 16))
-    derivatives(x, p, u, d, scratch[0], scratch[5])
+    from test_safe_state import _start
+
+    _, p, x, d, u, scratch = _start("pressure_limitation")
     u[U_SAFE] = 1.0
     plant_advance(x, d, p, u, 20000, scratch)
     return p, x, d, u, scratch
