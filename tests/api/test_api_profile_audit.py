@@ -119,6 +119,9 @@ def test_a_run_through_the_rigs_dead_centre_is_refused(client):
     assert client.get("/api/v1/runs").json()["total"] == 0
     checks = client.get(f"{J}/{job_id}/checks", params={"rig": "rig-neg"})
     assert checks.status_code == 200, checks.text
+    reach = checks.json()["reach"]
+    assert reach["ok"] is False and reach["pressure_needed_bar"] is None
+    assert "reach" in checks.json()["refused"] and "dead centre" in reach["reasons"][0]
 
 
 def test_a_run_short_of_the_dead_centre_needs_the_pressure_of_its_small_ratio(client):

@@ -92,10 +92,8 @@ def create_profile(body: ProfileCreate, session: SessionDep, response: Response,
 
 
 def _query_text(value: str) -> str:
-    """A text query parameter as the JSON bodies take text (StrictModel): trimmed, and
-    refused with a NUL character (PostgreSQL cannot store one; SQLite would keep it)."""
-    if "\x00" in value:
-        raise ValueError("must not contain a NUL character (U+0000)")
+    """A text query parameter trimmed as the JSON bodies' text is (StrictModel); a NUL
+    character is refused for every query parameter by the route class (api/routing.py)."""
     return value.strip()
 
 
