@@ -154,7 +154,11 @@ def test_a_profile_without_torque_is_refused_naming_it(tmp_path):
 # item 3: the last stroke is timed when the valve arrives --------------------------------------
 
 def test_the_last_stroke_is_timed_after_the_sequence_ends():
-    r = simulate(RunSpec(strategy="flow_control", options=SimOptions(seed=2)), record=True)
+    # the positioner valve of physics.md sec. 6.3 without its volume booster (C_max = 6e-8):
+    # the actuator lags the setpoint, so its closing stroke ends after the sequence does
+    # (the default actuator's closing stroke may end before it, issue 20)
+    lagging = PositionerParameters(valve_conductance_m3_s_pa=6e-8)
+    r = simulate(RunSpec(positioner=lagging, options=SimOptions(seed=2)), record=True)
     ramp_s = 90.0 / (0.143 * 180.0 / math.pi)
     times = r.metrics.stroke_times_s
     assert len(times) == 2 and all(t is not None for t in times)  # was [10.93, null]

@@ -110,14 +110,18 @@ class RunProgress:
 
 def cli_run_spec(*, profile: str, strategy: str, cycles: int, seed: int,
                  pressure_limit_bar: float, sequence: list | None = None,
-                 control_rate_hz: float | None = None):
+                 control_rate_hz: float | None = None, supply_bar: float | None = None):
     """The run the CLI asks for, and the warnings about it: the default simulated actuator
     sized to the whole profile (:func:`valverig.physics.default_actuator.actuator_scale`) on
     a rig with the given pressure limit, the controllers at ``control_rate_hz`` (default:
-    ``VALVERIG_CONTROL_RATE_HZ``)."""
+    ``VALVERIG_CONTROL_RATE_HZ``). Strategy A's supply is ``supply_bar``, by default the one
+    that follows the profile's torque class within the limit
+    (:func:`valverig.physics.strategy_a_range.supply_set_bar`: 210 bar up to the nominal
+    class, 400 bar for table1-max on a 400-bar rig)."""
     from ..physics import ControllerSettings, RigParameters, RunSpec, SimOptions, load_profile
     from ..physics.default_actuator import default_positioner, rig_friction_floor_nm
     from ..physics.sequence import Cycles, Stroke
+    from ..physics.strategy_a_range import strategy_a_limits, supply_set_bar
 
     prof = load_profile(profile)
     try:
@@ -129,6 +133,12 @@ def cli_run_spec(*, profile: str, strategy: str, cycles: int, seed: int,
         raise PhysicsError([Issue(("--profile",), (
             f"{profile!r} has no torque (0 N·m over the whole run): there is nothing for the "
             "rig to emulate, and the torque errors are relative to the profile's maximum"))])
+    if supply_bar is not None and not 10.0 < supply_bar <= pressure_limit_bar:
+        raise PhysicsError([Issue(("--supply-bar",), (
+            f"{supply_bar:g} bar: strategy A's supply must be above 10 bar and at most the "
+            f"rig's pressure limit ({pressure_limit_bar:g} bar, --pressure-limit-bar)"))])
+    rig = rig.model_copy(update={"supply_set_bar": supply_bar if supply_bar is not None
+                                 else supply_set_bar(prof, rig)})
     warnings = []
     floor = rig_friction_floor_nm(rig, prof.run_deg)
     if prof.max_torque_nm < floor:
@@ -141,6 +151,9 @@ def cli_run_spec(*, profile: str, strategy: str, cycles: int, seed: int,
         from ..physics.emulation_range import strategy_b_limits
 
         warnings += strategy_b_limits(prof, rig)
+    positioner = default_positioner(prof, rig)
+    if strategy == "flow_control":
+        warnings += strategy_a_limits(prof, rig, positioner)
     if sequence is not None:
         from ..physics.sequence import parse_sequence
 
@@ -154,8 +167,7 @@ def cli_run_spec(*, profile: str, strategy: str, cycles: int, seed: int,
         raise PhysicsError([Issue(("VALVERIG_CONTROL_RATE_HZ",), (
             f"{control_rate_hz:g} Hz: the control period must be a whole number of the "
             f"plant's {SimOptions().dt_s * 1e3:g} ms steps (500 or 1000 Hz, for example)"))])
-    spec = RunSpec(strategy=strategy, profile=prof, rig=rig,
-                   positioner=default_positioner(prof, rig),
+    spec = RunSpec(strategy=strategy, profile=prof, rig=rig, positioner=positioner,
                    controller=ControllerSettings(rate_hz=control_rate_hz), sequence=seq,
                    options=SimOptions(seed=seed))
     return spec, warnings
@@ -188,12 +200,12 @@ def _scratch_dir() -> str | None:
 def run_cli_simulation(*, profile: str, strategy: str, cycles: int, seed: int,
                        pressure_limit_bar: float, sequence: list | None = None,
                        record: bool = False, progress=None,
-                       control_rate_hz: float | None = None):
+                       control_rate_hz: float | None = None, supply_bar: float | None = None):
     """One run as ``valverig simulate`` makes it: :func:`cli_run_spec`, then
     :func:`simulate_cli_spec`."""
     spec, _ = cli_run_spec(profile=profile, strategy=strategy, cycles=cycles, seed=seed,
                            pressure_limit_bar=pressure_limit_bar, sequence=sequence,
-                           control_rate_hz=control_rate_hz)
+                           control_rate_hz=control_rate_hz, supply_bar=supply_bar)
     return simulate_cli_spec(spec, record=record, progress=progress)
 
 
@@ -268,6 +280,9 @@ def simulate_cmd(
     cycles: Annotated[int, typer.Option(min=1, max=10000, help="open+close strokes")] = 1,
     seed: Annotated[int, typer.Option(help="noise seed")] = 1,
     pressure_limit_bar: Annotated[float, typer.Option(help="the rig's pressure limit")] = 250.0,
+    supply_bar: Annotated[float | None, typer.Option(
+        help="strategy A's supply pressure P_s [bar] (default: 210 bar, raised with the "
+             "profile's torque class up to --pressure-limit-bar)")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print the result as JSON")] = False,
     plot: Annotated[Path | None, typer.Option(help="write a PNG of the run")] = None,
     sequence: Annotated[Path | None, typer.Option(
@@ -286,7 +301,7 @@ def simulate_cmd(
     try:
         spec, warnings = cli_run_spec(profile=profile, strategy=strategy, cycles=cycles,
                                       seed=seed, pressure_limit_bar=pressure_limit_bar,
-                                      sequence=steps)
+                                      sequence=steps, supply_bar=supply_bar)
         for w in warnings:
             warn(w)
         bar = RunProgress(err_console) if err_console.is_terminal else None
@@ -299,9 +314,16 @@ def simulate_cmd(
         if plot is not None:
             from ..reports.run_plot import plot_trace
 
+            offset = None
+            if spec.strategy == "pressure_limitation":
+                from ..physics.simulate import prepare
+
+                rec = prepare(spec).rec
+                offset = float(rec["Q_pump"] / rec["k_rv"]) / 1e5  # Q_pump/k [bar]
             try:
                 plot_trace(result.trace or {}, plot,
-                           title=f"{payload['profile']} · {payload['strategy']}")
+                           title=f"{payload['profile']} · {payload['strategy']}",
+                           relief_offset_bar=offset)
             except OSError as err:
                 raise fail(f"cannot write {plot}: {err.strerror}") from None
     except (PhysicsError, ValueError) as err:
@@ -326,15 +348,39 @@ def simulate_cmd(
     _output_console().print(t)
 
 
+def _friction_summary(study: dict) -> dict:
+    """The numbers of a friction study without its curves (for the JSON report)."""
+    return {
+        "strategy": study["strategy"], "seed": study["seed"],
+        "friction": [{"factor": e["factor"], "torque_rms_error_pct": e["torque_rms_error_pct"]}
+                     for e in study["friction"]],
+        "profiles": [{k: e[k] for k in ("profile", "max_torque_nm", "torque_rms_error_pct")}
+                     for e in study["profiles"]],
+        "compensation": [{k: c[k] for k in ("factor", "run", "mean_simulated_bar",
+                                             "mean_quasi_static_bar", "mean_pressure_bar",
+                                             "share_of_pressure_pct")}
+                         for c in study["compensation"]],
+    }
+
+
 def analyze_cmd(
     as_json: Annotated[bool, typer.Option("--json", help="print the report as JSON")] = False,
-    plot: Annotated[Path | None, typer.Option(help="write a PNG: Fig. 5, Fig. 10, |Krig|")] = (
+    plot: Annotated[Path | None, typer.Option(
+        help="write a PNG: Fig. 5, Fig. 10, |Krig_B| and |Krig_A| against K_pos")] = None,
+    friction_plot: Annotated[Path | None, typer.Option(
+        help="also simulate the paper's Fig. 12/13 (rig friction x0/x1/x2, the scaled "
+             "profiles, the pressure that compensates friction) and write them as a PNG")] = (
         None),
+    strategy: Annotated[str, typer.Option(
+        help="strategy of the --friction-plot runs: pressure_limitation | flow_control")] = (
+        "pressure_limitation"),
 ) -> None:
     """Rig sizing and linear analysis: l(α), τ(α), pressure for Mref, Gref root locus, Krig."""
     from ..physics import ControllerSettings
     from ..physics.analysis import analysis_report, plot_analysis
 
+    if strategy not in ("pressure_limitation", "flow_control"):
+        raise fail(f"--strategy must be pressure_limitation or flow_control, got {strategy!r}")
     report = analysis_report(settings=ControllerSettings(
         rate_hz=get_settings().control_rate_hz))
     if plot is not None:
@@ -342,6 +388,19 @@ def analyze_cmd(
             plot_analysis(report, plot)
         except OSError as err:
             raise fail(f"cannot write {plot}: {err.strerror}") from None
+    if friction_plot is not None:
+        from ..physics.friction_study import friction_study
+        from ..physics.simulate import warm_up
+        from ..reports.friction_plot import plot_friction
+
+        with err_console.status("simulating the friction and profile runs…", spinner="dots"):
+            warm_up()
+            study = friction_study(strategy)
+        try:
+            plot_friction(study, friction_plot)
+        except OSError as err:
+            raise fail(f"cannot write {friction_plot}: {err.strerror}") from None
+        report["friction_study"] = _friction_summary(study)
     if as_json:
         sys.stdout.write(json.dumps(report) + "\n")
         return
@@ -358,6 +417,22 @@ def analyze_cmd(
     t.add_row("critical k", f"{rv['critical_k_m3_s_pa']:.3g} m³/(s·Pa)")
     for k, v in report["krig_rot_nm_rad"].items():
         t.add_row(f"Krig_rot {k}", f"{v:.4g} N·m/rad")
+    sg = report["small_gain"]
+    t.add_row("small gain, strategy B", f"max |Krig_rot|/K_pos {sg['max_ratio']:.3f} "
+              f"({'met' if sg['satisfied'] else 'not met'})")
+    a = report["strategy_a"]["along_stroke"]
+    t.add_row("small gain, strategy A", "max |Krig_A,rot|/K_pos " + ", ".join(
+        f"{n} {a[n]['max_ratio']:.2f}" for n in ("opening", "closing")))
+    fs = report.get("friction_study")
+    if fs is not None:
+        for e in fs["friction"]:
+            t.add_row(f"e_rms, rig friction x{e['factor']:g}",
+                      f"{e['torque_rms_error_pct']:.2f} %")
+        for c in fs["compensation"]:
+            t.add_row(f"friction x{c['factor']:g} compensation, {c['run']}",
+                      f"{c['mean_simulated_bar']:.2f} bar simulated, "
+                      f"{c['mean_quasi_static_bar']:.2f} bar quasi-static "
+                      f"({c['share_of_pressure_pct']:.1f} % of P)")
     _output_console().print(t)
 
 

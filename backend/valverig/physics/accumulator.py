@@ -14,7 +14,7 @@ from numba import njit
 from .units import P_ATM_PA
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def gas_compliance(P: float, V0: float, p0_abs: float, kappa: float) -> float:
     """c_gas = |dV/dP| [m^3/Pa] of the accumulator at gauge pressure ``P`` [Pa]."""
     p_abs = P + P_ATM_PA
@@ -24,7 +24,7 @@ def gas_compliance(P: float, V0: float, p0_abs: float, kappa: float) -> float:
     return v / (kappa * p_abs)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def gas_volume(P: float, V0: float, p0_abs: float, kappa: float) -> float:
     """Gas volume [m^3] at gauge pressure ``P``; V0 at or below the precharge."""
     p_abs = P + P_ATM_PA

@@ -157,6 +157,14 @@ def _jsonable(x: Any) -> Any:
     return x
 
 
+def _k_pos(alpha: float, torque_nm: float, direction: int, positioner: PositionerParameters,
+           run_deg: float) -> float:
+    """The actuator's stiffness K_pos [N·m/rad] at α holding ``torque_nm`` on a run of
+    ``direction`` (frictionless quasi-static air pressure, sec. 4.7 (d))."""
+    p = lin.quasi_static_air_pressure(alpha, torque_nm, direction, positioner, run_deg)
+    return float(lin.positioner_stiffness(alpha, p, positioner, run_deg))
+
+
 def analysis_report(rig: RigParameters | None = None, profile: TorqueProfile | None = None,
                     positioner: PositionerParameters | None = None,
                     settings: ControllerSettings | None = None) -> dict:
@@ -226,20 +234,58 @@ def analysis_report(rig: RigParameters | None = None, profile: TorqueProfile | N
             for name, r in a_runs.items()},
     }
 
-    # |Krig_rot(jω)| curves
+    # |Krig_rot(jω)| curves, each with the actuator's K_pos at its own operating point (the
+    # small-gain condition of sec. 5 compares the two at the same angle and run)
     f = np.geomspace(0.01, 1000.0, 300)
     curves = []
-    for label, a, d in (("opening, closed end", a_c, 1), ("opening, mid-angle", 0.0, 1),
-                        ("closing, closed end", a_c, -1)):
-        P = float(pressure_for_torque_pa(profile.torque_nm(0.5 * run + a / DEG, d), a, rig,
-                                         "annulus" if d > 0 else "cap"))
+    points = (("opening, closed end", a_c, 1), ("opening, mid-angle", 0.0, 1),
+              ("opening, open end", a_o, 1), ("closing, closed end", a_c, -1))
+    for label, a, d in points:
+        M = profile.torque_nm(0.5 * run + a / DEG, d)
+        P = float(pressure_for_torque_pa(M, a, rig, "annulus" if d > 0 else "cap"))
         c = float(lin.node_compliance(P, rig, lin.node_oil_volume_m3(rig, a, d), s_m))
         t = float(tau_m(a, R, xp, yc))
         A = lin.active_area_m2(d, rig)
         mag = lin.krig_rot_high_freq(c, t, A) * lin.krig_shape(2 * math.pi * f, k / c, wn, zeta)
         curves.append({"label": f"{label} ({P / BAR:.0f} bar)", "magnitude_nm_rad":
-                       mag.tolist()})
+                       mag.tolist(), "alpha_deg": a / DEG, "direction": d,
+                       "k_pos_nm_rad": _k_pos(a, M, d, positioner, run)})
     small_gain = lin.small_gain_check(rig, profile, positioner)
+    sg_curves = lin.small_gain_curves(rig, profile, positioner)
+    small_gain_stroke = {
+        name: {"opening_deg": cv["opening_deg"].tolist(),
+               "peak_krig_rot_nm_rad": cv["peak_krig_rot"].tolist(),
+               "k_pos_nm_rad": cv["k_pos"].tolist(),
+               "k_pos_supply_nm_rad": cv["k_pos_supply"].tolist(),
+               "ratio": cv["ratio"].tolist()}
+        for name, cv in sg_curves.items()}
+
+    # Krig_A(s) (sec. 3.2, 5): the same comparison for strategy A
+    a_curves = []
+    for label, i, d in (("opening, closed end", 0, 1), ("opening, mid-angle", 90, 1),
+                        ("opening, open end", 180, 1), ("closing, closed end", 0, -1)):
+        r = a_runs["opening" if d > 0 else "closing"]
+        a = float(r["alpha_rad"][i])
+        t = float(tau_m(a, R, xp, yc))
+        kx = float(r["K_x"][i])
+        mag = np.abs(lin.krig_a_rot(2 * math.pi * f, k_x=kx, tau=t, rig=rig, settings=settings))
+        a_curves.append({"label": label, "magnitude_nm_rad": mag.tolist(), "alpha_deg": a / DEG,
+                         "direction": d, "high_freq_nm_rad": t * t * kx,
+                         "k_pos_nm_rad": _k_pos(a, profile.torque_nm(float(r["opening_deg"][i]),
+                                                                     d), d, positioner, run)})
+    a_stroke = {}
+    for name, d in (("opening", 1), ("closing", -1)):
+        r = a_runs[name]
+        tau_run = tau_m(r["alpha_rad"], R, xp, yc)
+        peak = np.array([np.abs(lin.krig_a_rot(2 * math.pi * f, k_x=float(kx), tau=float(t),
+                                               rig=rig, settings=settings)).max()
+                         for kx, t in zip(r["K_x"], tau_run, strict=True)])
+        k_pos = np.array([_k_pos(float(a), float(m), d, positioner, run) for a, m in zip(
+            r["alpha_rad"], profile.torque_nm(r["opening_deg"], d), strict=True)])
+        a_stroke[name] = {"opening_deg": r["opening_deg"].tolist(),
+                          "peak_krig_rot_nm_rad": peak.tolist(),
+                          "k_rot_nm_rad": r["k_rot"].tolist(), "k_pos_nm_rad": k_pos.tolist(),
+                          "max_ratio": float((peak / k_pos).max())}
 
     # flow budget (sec. 4.7)
     budget = fb.flow_budget(rig, profile, fb.NOMINAL_RAMP_RAD_S)
@@ -292,8 +338,10 @@ def analysis_report(rig: RigParameters | None = None, profile: TorqueProfile | N
                               "k_pos_supply_min_nm_rad": min(
                                   small_gain["opening"]["k_pos_supply_min_nm_rad"],
                                   small_gain["closing"]["k_pos_supply_min_nm_rad"])},
-        "strategy_a": strategy_a,
+        "krig_a_rot_response": {"freq_hz": f.tolist(), "curves": a_curves},
+        "strategy_a": {**strategy_a, "along_stroke": a_stroke},
         "small_gain": small_gain,
+        "small_gain_along_stroke": small_gain_stroke,
         "flow_budget": {
             "nominal": budget.as_dict(),
             "max_speed": budget_max.as_dict(),
@@ -309,33 +357,41 @@ def analysis_report(rig: RigParameters | None = None, profile: TorqueProfile | N
 # ---------------------------------------------------------------------------------------------
 # the figure
 
+KPOS_LABEL = "K_pos (actuator, same angle)"
 
-def plot_analysis(report_or_inputs: Any, path) -> str:
-    """Write a PNG (matplotlib, Agg canvas) with τ/τ(α_c) against τopt/τopt(α_c) (Fig. 5),
-    the Gref root locus over k with the Fig. 10 point (Fig. 10) and |Krig_rot(jω)| (eq. (9)).
 
-    ``report_or_inputs``: a dict from :func:`analysis_report`, ``None`` (defaults), a
-    :class:`RigParameters`, or a mapping of ``analysis_report`` keyword arguments.
-    Returns the path written.
+def _report(report_or_inputs: Any) -> Mapping:
+    if isinstance(report_or_inputs, Mapping) and "transmission" in report_or_inputs:
+        return report_or_inputs
+    if report_or_inputs is None:
+        return analysis_report()
+    if isinstance(report_or_inputs, RigParameters):
+        return analysis_report(report_or_inputs)
+    if isinstance(report_or_inputs, Mapping):
+        return analysis_report(**report_or_inputs)
+    raise TypeError("report_or_inputs must be an analysis report, RigParameters, a mapping "
+                    "of analysis_report arguments or None")
+
+
+def analysis_figure(report_or_inputs: Any):
+    """The figure of :func:`plot_analysis` (matplotlib's object API, Agg canvas), for a test
+    to read what is drawn:
+
+    - τ/τ(α_c) against τopt/τopt(α_c) (Fig. 5); the Gref root locus over k (Fig. 10);
+    - |Krig_rot(jω)| of strategy B (eq. (9)) and |Krig_A,rot(jω)| of strategy A (sec. 3.2) at
+      a few operating points, each with the actuator's K_pos at that same operating point as
+      a dashed line of its colour: the small-gain condition of sec. 5 compares the two there;
+    - both sides of the condition along the stroke for each strategy: peak over ω of |Krig|
+      against K_pos at each angle (B: the JSON's small_gain, max ratio 0.43 at the defaults;
+      A: the ratio that exceeds 1, yet A tracks: small gain is only sufficient).
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    if isinstance(report_or_inputs, Mapping) and "transmission" in report_or_inputs:
-        rep = report_or_inputs
-    elif report_or_inputs is None:
-        rep = analysis_report()
-    elif isinstance(report_or_inputs, RigParameters):
-        rep = analysis_report(report_or_inputs)
-    elif isinstance(report_or_inputs, Mapping):
-        rep = analysis_report(**report_or_inputs)
-    else:
-        raise TypeError("report_or_inputs must be an analysis report, RigParameters, a mapping "
-                        "of analysis_report arguments or None")
-
-    fig = Figure(figsize=(15, 4.8), dpi=100)
+    rep = _report(report_or_inputs)
+    fig = Figure(figsize=(17, 9.5), dpi=100)
     FigureCanvasAgg(fig)
-    ax1, ax2, ax3 = fig.subplots(1, 3)
+    (ax1, ax2, ax3), (ax4, ax5, ax6) = fig.subplots(2, 3)
 
     f5 = rep["fig5"]
     ax1.plot(f5["alpha_deg"], f5["tau_normalised"], "k-", label="τ/τ(α_c)")
@@ -370,18 +426,53 @@ def plot_analysis(report_or_inputs: Any, path) -> str:
     ax2.grid(True, alpha=0.3)
     ax2.legend(fontsize=8)
 
-    kr = rep["krig_rot_response"]
-    for cur in kr["curves"]:
-        ax3.loglog(kr["freq_hz"], cur["magnitude_nm_rad"], label=cur["label"])
-    if kr.get("k_pos_supply_min_nm_rad"):
-        ax3.axhline(kr["k_pos_supply_min_nm_rad"], color="k", ls="--",
-                    label="min K_pos (actuator, supply)")
-    ax3.set_xlabel("frequency [Hz]")
-    ax3.set_ylabel("|Krig_rot(jω)| [N·m/rad]")
-    ax3.set_title("Rig interaction stiffness, strategy B (eq. (9))")
-    ax3.grid(True, which="both", alpha=0.3)
-    ax3.legend(fontsize=8)
+    for ax, key, title in ((ax3, "krig_rot_response",
+                            "Strategy B: |Krig_rot(jω)| (eq. (9)) and K_pos"),
+                           (ax5, "krig_a_rot_response",
+                            "Strategy A: |Krig_A,rot(jω)| (sec. 3.2) and K_pos")):
+        kr = rep[key]
+        for i, cur in enumerate(kr["curves"]):
+            color = f"C{i}"
+            ax.loglog(kr["freq_hz"], cur["magnitude_nm_rad"], color=color, label=cur["label"])
+            ax.axhline(cur["k_pos_nm_rad"], color=color, ls="--", lw=1,
+                       label=KPOS_LABEL if i == 0 else None)
+        ax.set_xlabel("frequency [Hz]")
+        ax.set_ylabel("[N·m/rad]")
+        ax.set_title(title, fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+
+    sg = rep["small_gain"]
+    for ax, stroke, title in (
+            (ax4, rep["small_gain_along_stroke"],
+             f"B along the stroke: small gain {'met' if sg['satisfied'] else 'NOT met'}, "
+             f"max ratio {sg['max_ratio']:.2f}"),
+            (ax6, rep["strategy_a"]["along_stroke"],
+             "A along the stroke: max ratio "
+             + ", ".join(f"{n} {rep['strategy_a']['along_stroke'][n]['max_ratio']:.1f}"
+                         for n in ("opening", "closing")))):
+        for name, color in (("opening", "tab:blue"), ("closing", "tab:red")):
+            cv = stroke[name]
+            ax.semilogy(cv["opening_deg"], cv["peak_krig_rot_nm_rad"], color=color,
+                        label=f"peak |Krig|, {name}")
+            ax.semilogy(cv["opening_deg"], cv["k_pos_nm_rad"], color=color, ls="--",
+                        label=f"{KPOS_LABEL}, {name}")
+        ax.set_xlabel("valve opening angle [deg]")
+        ax.set_ylabel("[N·m/rad]")
+        ax.set_title(title, fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
 
     fig.tight_layout()
-    fig.savefig(str(path), format="png")
+    return fig
+
+
+def plot_analysis(report_or_inputs: Any, path) -> str:
+    """Write :func:`analysis_figure` as a PNG.
+
+    ``report_or_inputs``: a dict from :func:`analysis_report`, ``None`` (defaults), a
+    :class:`RigParameters`, or a mapping of ``analysis_report`` keyword arguments.
+    Returns the path written.
+    """
+    analysis_figure(report_or_inputs).savefig(str(path), format="png")
     return str(path)

@@ -16,7 +16,7 @@ from numba import njit
 P_CAV_PA = -0.9e5
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tank_chamber_pressure(q_in: float, K_d: float) -> float:
     """Pressure [Pa gauge] of a chamber connected to tank while its volume grows by q_in."""
     r = q_in / K_d
@@ -24,7 +24,7 @@ def tank_chamber_pressure(q_in: float, K_d: float) -> float:
     return max(p, P_CAV_PA)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def volumes(x_p: float, A_cap: float, A_ann: float, V_dead: float,
             S: float) -> tuple[float, float]:
     return V_dead + A_cap * x_p, V_dead + A_ann * (S - x_p)

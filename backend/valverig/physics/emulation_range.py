@@ -10,20 +10,46 @@ light profile gets a low floor, and below about p0 = P_atm the node runs on oil 
 
 cannot be emulated: the rig resists at least that much. Pure numerics; the CLI turns what
 this finds into warnings.
+
+**The emulation floor.** Below any pressure floor, a profile needs a maximum torque the rig can
+emulate at all (:func:`min_emulated_torque_nm`); the job checks and the queue refuse one below
+it (:mod:`.runnable`):
+
+    M_min = max(N_res q_M, F_seal,k min τ(α))
+
+with q_M = 0.01 N·m the resolution of the rig's shaft-torque signal (``IO_TORQUE``, the DBC's
+ShaftTorque), N_res = 100 (the torque errors are in % of the profile's maximum and the
+criteria resolve 1 %: one step of the signal must be at most 1 % of it), and the second term
+the rig's own friction floor (:func:`.default_actuator.rig_friction_floor_nm`): below it the
+rig's seals alone resist the motion more than the profile asks anywhere, so no run can track
+it. A profile of zero torque (or a denormal one) also leaves the model without a torque class
+(s_M = 0 divides, :mod:`.record`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from .default_actuator import rig_friction_floor_nm
 from .kinematics import opening_to_alpha_rad, tau_m
 from .parameters import RigParameters
 from .profiles import TorqueProfile, fmt_number
 from .record import torque_class
+from .sensors import IO_TORQUE
 from .units import BAR, P_ATM_PA
 
 # a floor this close to the tank pressure leaves the gas hardly any travel (sec. 4.6)
 MIN_USEFUL_FLOOR_BAR = 1.0
+# steps of the torque signal a profile's maximum spans at least: one step is then at most 1 %
+# of it, the resolution of the torque-error criteria (module doc)
+MIN_TORQUE_STEPS = 100
+
+
+def min_emulated_torque_nm(rig: RigParameters, run_deg: float) -> float:
+    """M_min [N·m]: the smallest maximum torque a profile of run ``run_deg`` may have on
+    ``rig`` (module doc): the torque signal's resolution times :data:`MIN_TORQUE_STEPS`, or
+    the rig's own friction floor if that is higher."""
+    return max(MIN_TORQUE_STEPS * IO_TORQUE[0], rig_friction_floor_nm(rig, run_deg))
 
 
 def precharge_pa(profile: TorqueProfile, rig: RigParameters) -> float:

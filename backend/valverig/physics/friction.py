@@ -14,14 +14,29 @@ from numba import njit
 G = 9.81
 
 
-@njit(cache=True)
+# The Stribeck term is skipped where it cannot change the result by a single bit, which saves
+# most of the exp calls of a sliding plant step:
+# - exp(-x) is exactly 0.0 in IEEE double for x > 745.2 (below the smallest subnormal);
+# - μk + (μs - μk) e^{-r²} rounds to μk when (μs - μk) e^{-r²} < 2^-54 μk, which holds for
+#   r² > 53 whenever μs - μk <= 2^20 μk (e^{-53} 2^20 = 9.9e-18 < 2^-54 = 5.6e-17), i.e. for
+#   v > 7.3 v_St.
+STRIBECK_ZERO = 746.0
+STRIBECK_NEGLIGIBLE = 53.0
+STRIBECK_RATIO_MAX = 1048576.0
+
+
+@njit(cache=True, error_model="numpy")
 def stribeck(mu_s: float, mu_k: float, v: float, v_st: float) -> float:
     """Kinetic friction coefficient at relative speed ``v`` with Stribeck speed ``v_st``."""
     r = v / v_st
-    return mu_k + (mu_s - mu_k) * math.exp(-r * r)
+    r2 = r * r
+    if r2 > STRIBECK_ZERO or (r2 > STRIBECK_NEGLIGIBLE
+                              and mu_s - mu_k <= STRIBECK_RATIO_MAX * mu_k):
+        return mu_k + (mu_s - mu_k) * 0.0
+    return mu_k + (mu_s - mu_k) * math.exp(-r2)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rig_friction(
     w: float, F: float, tau: float, psi_p: float, mu_s: float, mu_k: float, r_j: float,
     m_p: float, seal_k: float, seal_s: float, seal_visc: float, w_st: float, v_st: float,
@@ -46,9 +61,18 @@ def yoke_friction(
     """(T_s, T_k(ω)) on the actuator shaft [N·m]: yoke pin roller in the slot and crosshead
     guide rollers (each μ (r_j/r_roll) |F_pin| a |tan θ|/cos^2 θ), yoke shaft bearing
     (μ r_j |F_pin|/cos θ), pneumatic piston seals reflected by dy/dθ."""
-    c = math.cos(theta)
+    return yoke_friction_ct(w, F_pin, math.cos(theta), math.tan(theta), a, mu_s, mu_k, r_j,
+                            r_roll, seal_k, seal_s, w_st, v_st)
+
+
+@njit(cache=True, error_model="numpy")
+def yoke_friction_ct(
+    w: float, F_pin: float, c: float, tan_th: float, a: float, mu_s: float, mu_k: float,
+    r_j: float, r_roll: float, seal_k: float, seal_s: float, w_st: float, v_st: float,
+) -> tuple[float, float]:
+    """:func:`yoke_friction` from cos θ and tan θ, which the plant has already computed."""
     dydth = a / (c * c)
-    n_joint = (2.0 * (r_j / r_roll) * abs(F_pin) * a * abs(math.tan(theta)) / (c * c)
+    n_joint = (2.0 * (r_j / r_roll) * abs(F_pin) * a * abs(tan_th) / (c * c)
                + r_j * abs(F_pin) / c)
     v = dydth * w
     T_s = mu_s * n_joint + dydth * seal_s

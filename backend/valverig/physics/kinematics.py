@@ -21,7 +21,7 @@ from numba import njit
 from .units import DEG
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def transmission(alpha: float, R: float, xp: float, yc: float) -> tuple[float, float, float]:
     """Return (l, τ, ψ') of eq. (1) at rig angle ``alpha`` [rad] for crank R, pivot (xp, yc)."""
     s = math.sin(alpha)
@@ -64,7 +64,7 @@ def alpha_to_opening_deg(alpha_rad, run_deg: float):
     return np.asarray(alpha_rad, dtype=float) / DEG + 0.5 * run_deg
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def yoke(theta: float, a: float, theta_c: float) -> tuple[float, float]:
     """Scotch-yoke kinematics (physics.md sec. 6.1): piston travel y(θ) and dy/dθ = a/cos^2 θ."""
     c = math.cos(theta)

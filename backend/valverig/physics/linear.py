@@ -549,13 +549,18 @@ def static_pressure_run(profile: TorqueProfile, rig: RigParameters, direction: i
             "pressure_pa": M / (tau * active_area_m2(direction, rig))}
 
 
-def small_gain_check(rig: RigParameters | None = None, profile: TorqueProfile | None = None,
-                     positioner: PositionerParameters | None = None, n: int = 181) -> dict:
-    """Small-gain check of sec. 5 along both nominal runs of Strategy B.
+def small_gain_curves(rig: RigParameters | None = None, profile: TorqueProfile | None = None,
+                      positioner: PositionerParameters | None = None,
+                      n: int = 181) -> dict[str, dict[str, np.ndarray]]:
+    """Both sides of the small-gain condition of sec. 5 along both runs of Strategy B.
 
-    At each angle: P = Pstat, c = c(P) with the active chamber + V_node (eq. (6)), the peak
-    |Krig_rot(jω)| = Ms(k/c) τ^2 A^2/c and K_pos at the frictionless quasi-static air pressure
-    and at supply. Returns per run the peak range, the max ratio |Krig_rot|/K_pos and where.
+    At each angle of a run: P = Pstat, c = c(P) with the active chamber + V_node (eq. (6)),
+    the peak over ω of |Krig_rot(jω)| = Ms(k/c) τ^2 A^2/c (near the relief valve's ωn, where
+    the actuator's dynamic stiffness is its pneumatic stiffness) and, at the same angle,
+    K_pos at the frictionless quasi-static air pressure and at supply [N·m/rad]. The
+    condition compares the two at the same angle, not a minimum of one with a maximum of the
+    other. Per run: opening_deg, alpha_rad, peak_krig_rot, k_over_c, peak_factor, k_pos,
+    k_pos_supply, ratio (= peak_krig_rot/k_pos).
     """
     rig = rig or RigParameters()
     profile = profile or builtin_profile("paper-nominal")
@@ -576,14 +581,32 @@ def small_gain_check(rig: RigParameters | None = None, profile: TorqueProfile | 
         k_pos = positioner_stiffness(st["alpha_rad"], p_air, positioner, profile.run_deg)
         k_sup = positioner_stiffness(st["alpha_rad"], positioner.supply_pressure_bar * BAR,
                                      positioner, profile.run_deg)
-        ratio = peak / k_pos
+        out[name] = {"opening_deg": st["opening_deg"], "alpha_rad": st["alpha_rad"],
+                     "peak_krig_rot": peak, "k_over_c": k / c, "peak_factor": ms,
+                     "k_pos": k_pos, "k_pos_supply": k_sup, "ratio": peak / k_pos}
+    return out
+
+
+def small_gain_check(rig: RigParameters | None = None, profile: TorqueProfile | None = None,
+                     positioner: PositionerParameters | None = None, n: int = 181) -> dict:
+    """Small-gain check of sec. 5 along both nominal runs of Strategy B
+    (:func:`small_gain_curves`): per run the peak range, the max ratio |Krig_rot|/K_pos and
+    where, K_pos at supply."""
+    curves = small_gain_curves(rig, profile, positioner, n)
+    out: dict = {}
+    for name in ("opening", "closing"):
+        cv = curves[name]
+        peak, ms, k_sup, ratio = (cv["peak_krig_rot"], cv["peak_factor"], cv["k_pos_supply"],
+                                  cv["ratio"])
+        st = {"alpha_rad": cv["alpha_rad"]}
+        c_ratio = cv["k_over_c"]
         i = int(np.argmax(ratio))
         out[name] = {
             "peak_krig_rot_min_nm_rad": float(peak.min()),
             "peak_krig_rot_max_nm_rad": float(peak.max()),
             "peak_factor_max": float(ms.max()),
-            "k_over_c_min": float((k / c).min()),
-            "k_over_c_max": float((k / c).max()),
+            "k_over_c_min": float(c_ratio.min()),
+            "k_over_c_max": float(c_ratio.max()),
             "max_ratio": float(ratio[i]),
             "max_ratio_alpha_deg": float(st["alpha_rad"][i] * 180.0 / math.pi),
             "max_ratio_at_supply": float((peak / k_sup).max()),
@@ -650,6 +673,36 @@ def strategy_a_open_loop(w, *, crossover_hz: float, valve_hz: float, valve_zeta:
     wc = 2.0 * math.pi * crossover_hz
     return (wc * (1.0 + wc / (pi_zero_ratio * s)) / s * lp2(s, valve_hz, valve_zeta)
             * lp2(s, filter_hz, filter_zeta) * zoh_and_delay(s, rate_hz))
+
+
+def velocity_estimate(s, rate_hz: float, filter_hz: float):
+    """The controller's α̇ estimate per true α̇ (sec. 8.2 step 9): the encoder difference over
+    one period, a first-order low-pass at ``filter_hz`` and the period's output delay,
+    D(s) = (1 - e^{-sT})/(sT) · 1/(1 + s/ω_f) · e^{-sT}."""
+    return zoh_and_delay(s, rate_hz) / (1.0 + s / (2.0 * math.pi * filter_hz))
+
+
+def krig_a_rot(w, *, k_x: float, tau: float, rig: RigParameters,
+               settings: ControllerSettings, rate_hz: float | None = None) -> np.ndarray:
+    """Strategy A's interaction stiffness Krig_A,rot(jω) [N·m/rad] (sec. 3.2, 5), ``w``
+    [rad/s], at an operating point with force-plant stiffness K_x = Σ A_e^2/c_e [N/m] and
+    transmission ratio τ [m]:
+
+        Krig_A,rot(s) = τ^2 K_x (1 - V(s) D(s)) / (1 + L_A(s))
+
+    from Ḟ = K_I y - K_x ẋ, i = C(F_des - LP2 F) + Kv ẋ_meas with Kv = K_x/K_I: the
+    velocity feed-forward cancels the oil's stiffness below the valve's bandwidth (V the
+    valve, D the velocity estimate, :func:`velocity_estimate`), the force loop L_A
+    (:func:`strategy_a_open_loop`) softens what is left, and above both τ^2 K_x remains
+    (physics.md's τ A (G2 - Kv s G1)/(1 + L_A) with D = 1). Complex values."""
+    rate = settings.rate_hz if rate_hz is None else rate_hz
+    s = 1j * np.asarray(w, dtype=float)
+    V = lp2(s, rig.valve_natural_freq_hz, rig.valve_damping)
+    D = velocity_estimate(s, rate, settings.velocity_filter_hz)
+    L = strategy_a_open_loop(w, crossover_hz=settings.flow_crossover_hz,
+                             valve_hz=rig.valve_natural_freq_hz, valve_zeta=rig.valve_damping,
+                             filter_hz=rig.torque_filter_hz, rate_hz=rate)
+    return tau**2 * k_x * (1.0 - V * D) / (1.0 + L)
 
 
 @dataclass(frozen=True)

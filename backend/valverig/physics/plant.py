@@ -3,7 +3,12 @@ positioner under test (physics.md sec. 8.1-8.4, 8.7).
 
 Fixed-step RK4 at h = 0.1 ms with all discrete logic (stick/slip switch, valve seat, spool
 stops, distributor, positioner PI) evaluated once per substep and frozen within the RK stages
-(sec. 8.5). Evaluation order of :func:`derivatives` is that of sec. 8.2:
+(sec. 8.5). A slipping shaft slower than 10 Stribeck speeds takes a substep as several RK4
+steps (the break-away, sec. 8.3; physics.md does not specify it): adaptively, at least
+``n_fine_min``, as many as keep λ h_f <= 0.25 on the break-away mode and all ``n_fine_max``
+when ω may reach zero within two substeps (:func:`fine_steps_rig`, :func:`reaches_zero`), or
+all ``n_fine_max`` throughout (the earlier scheme, ``SimOptions.adaptive_fine_steps=False``).
+Evaluation order of :func:`derivatives` is that of sec. 8.2:
 
 1. kinematics: l, τ, ψ' (eq. 1); x_k = l - l0; yoke y(θ), dy/dθ
 2. chamber volumes; 3. hydraulic force; 4. joint spring F_j = k_j (x_k - x_p) + c_j (τ ω_r - v_p)
@@ -26,7 +31,7 @@ from numba import njit
 
 from .accumulator import gas_compliance
 from .cylinder import P_CAV_PA, tank_chamber_pressure, volumes
-from .friction import rig_friction, slip_torque, yoke_friction
+from .friction import rig_friction, slip_torque, yoke_friction_ct
 from .kinematics import transmission
 from .positioner import chamber_rate, pi_step
 from .proportional_valve import edge_flows, spool_accel
@@ -58,6 +63,7 @@ from .state import (
     D_PREVW_P,
     D_PREVW_R,
     D_QD,
+    D_RK_STEPS,
     D_SAFE,
     D_STUCK_P,
     D_STUCK_R,
@@ -94,12 +100,13 @@ from .units import P_ATM_PA
 
 W_EPS = 1e-5  # rad/s: below this a slipping shaft is tested for sticking (sec. 8.3)
 W_FINE = 10.0  # x the Stribeck speed: below it a slipping shaft is integrated finer
-N_FINE = 32
+N_FINE = 32  # fine RK4 steps per plant step at most (SimOptions.fine_steps)
+LAMBDA_H_FINE = 0.25  # adaptive fine steps keep λ h_f below this on the break-away mode
 P_PN_MIN_ABS = 0.1e5
 G = 9.81
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def derivatives(x, p, u, d, dx, aux) -> None:
     """dx/dt of the plant for held inputs ``u`` and frozen discrete state ``d``; loads and
     chamber pressures of this evaluation go to ``aux``."""
@@ -122,8 +129,9 @@ def derivatives(x, p, u, d, dx, aux) -> None:
     l, tau, psi = transmission(alpha, p.R, p.xp, p.yc)
     xk = l - p.l0
     cth = math.cos(th)
+    tth = math.tan(th)
     dydth = p.a_y / (cth * cth)
-    yy = p.a_y * (math.tan(th) - math.tan(p.alpha_c))
+    yy = p.a_y * (tth - p.tan_alpha_c)
     ydot = dydth * wp
 
     # 8. pneumatics: force on the crosshead pin
@@ -221,8 +229,8 @@ def derivatives(x, p, u, d, dx, aux) -> None:
         J_r = p.J_r0 + p.J_cyl * psi * psi
     Ts_r, Tk_r = rig_friction(wr, F_norm, tau, psi, p.mu_s_r, p.mu_k_r, p.r_j_r, p.m_p,
                               p.seal_k, p.seal_s, p.seal_visc, p.w_st, p.v_st)
-    Ts_p, Tk_p = yoke_friction(wp, F_pin, th, p.a_y, p.mu_s_y, p.mu_k_y, p.r_j_y, p.r_roll,
-                               p.sealpn_k, p.sealpn_s, p.w_st, p.v_st)
+    Ts_p, Tk_p = yoke_friction_ct(wp, F_pin, cth, tth, p.a_y, p.mu_s_y, p.mu_k_y, p.r_j_y,
+                                  p.r_roll, p.sealpn_k, p.sealpn_s, p.w_st, p.v_st)
     J_p = p.J_p0 + p.m_pn * dydth * dydth
     if rigid_c:
         J = J_r + J_p
@@ -279,7 +287,66 @@ def derivatives(x, p, u, d, dx, aux) -> None:
     aux[A_ONSTOP] = on_stop
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
+def stribeck_rate(w: float, w_st: float) -> float:
+    """max over v of |d/dv exp(-(v/v_St)^2)| at speed ``w`` per unit speed: 2 r e^{-r^2}/v_St,
+    r = w/v_St [1/(rad/s) or 1/(m/s)]; 0 beyond r = 6 (below 1e-14 of its peak)."""
+    r = abs(w) / w_st
+    if r > 6.0:
+        return 0.0
+    return 2.0 * r * math.exp(-r * r) / w_st
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def reaches_zero(w: float, acc: float, h: float) -> bool:
+    """Whether a shaft decelerating at ``acc`` (the last stage's ω̇) may reach ω = 0 within
+    two plant steps: the stick test of sec. 8.3 then needs the fine steps to place the
+    event, not just the Stribeck slope."""
+    return w * acc < 0.0 and abs(w) < 2.0 * h * abs(acc)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def fine_count(lam_h: float, n_min: int, n_max: int) -> int:
+    """Fine RK4 steps that bring λ h below :data:`LAMBDA_H_FINE` (n_min .. n_max)."""
+    if lam_h <= LAMBDA_H_FINE * n_min:
+        return n_min
+    return min(n_max, math.ceil(lam_h / LAMBDA_H_FINE))
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def fine_steps_rig(x, p, aux, rigid_c: bool, h: float, n_min: int, n_max: int) -> int:
+    """Fine steps for the slipping rig shaft (or the one shaft of a rigid coupling).
+
+    The break-away mode of sec. 8.3: where the kinetic friction falls with speed (Stribeck),
+    the shaft is locally unstable with λ = |dT_k/dω|/J. Bounded by the static capacity T_s
+    (>= T_s - T_k of every element) times the steepest Stribeck rate among the element
+    speeds (revolute ω, seals and rod guide v = τ ω, in a rigid coupling also the yoke's
+    v = (dy/dθ) ω) over the smallest inertia the shaft can have."""
+    w = x[X_WR]
+    _, tau, _ = transmission(x[X_ALPHA], p.R, p.xp, p.yc)
+    g = max(stribeck_rate(w, p.w_st), abs(tau) * stribeck_rate(tau * w, p.v_st))
+    J = p.J_r0
+    if rigid_c:
+        c = math.cos(x[X_ALPHA])
+        dy = p.a_y / (c * c)
+        g = max(g, dy * stribeck_rate(dy * w, p.v_st))
+        J += p.J_p0 + p.m_pn * p.a_y * p.a_y
+    return fine_count(aux[A_TS_R] * g / J * h, n_min, n_max)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def fine_steps_yoke(x, p, aux, h: float, n_min: int, n_max: int) -> int:
+    """Fine steps for the slipping actuator shaft, as :func:`fine_steps_rig` (yoke joints at
+    ω, piston seals at v = (dy/dθ) ω; J_p = J_p0 + m_pn (dy/dθ)^2)."""
+    w = x[X_WP]
+    c = math.cos(x[X_TH])
+    dy = p.a_y / (c * c)
+    g = max(stribeck_rate(w, p.w_st), dy * stribeck_rate(dy * w, p.v_st))
+    J = p.J_p0 + p.m_pn * dy * dy
+    return fine_count(aux[A_TS_P] * g / J * h, n_min, n_max)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _stick_update(x, d, aux, rigid_c: bool) -> bool:
     """The switch model of sec. 8.3 per shaft DOF; returns True if a flag changed."""
     changed = False
@@ -308,7 +375,7 @@ def _stick_update(x, d, aux, rigid_c: bool) -> bool:
     return changed
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _distributor(x, d, p, u, h, aux) -> None:
     """4/3 distributor: a new command passes the float centre for the transit time; joining a
     chamber to the node compresses its oil: ΔP_n ≈ -V_act (P_n - P_ch)/(Eb c_B) (sec. 8.2)."""
@@ -343,7 +410,7 @@ def _distributor(x, d, p, u, h, aux) -> None:
             d[D_DIST] = new
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _clamp(x, p, flow_control: bool, safe: bool, aux) -> None:
     """Saturations of sec. 8.4 after each substep."""
     if x[X_Z] <= 0.0:
@@ -374,7 +441,7 @@ def _clamp(x, p, flow_control: bool, safe: bool, aux) -> None:
         x[X_PANN] = min(max(x[X_PANN], P_CAV_PA), p.P_max)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def plant_advance(x, d, p, u, n_steps, scratch) -> None:
     """Advance the plant ``n_steps`` substeps of ``p.h`` with inputs ``u`` held (ZOH).
 
@@ -413,9 +480,9 @@ def plant_advance(x, d, p, u, n_steps, scratch) -> None:
             d[D_POS_I] = integ
         d[D_POS_CNT] += 1.0
         _distributor(x, d, p, u, h, aux)
-        # Near zero speed the Stribeck slope makes a slipping shaft locally unstable at
-        # ~1e5 1/s (break-away, sec. 8.3): resolve that transient with finer RK4 steps so the
-        # result does not depend on h; elsewhere one step of h.
+        # Near zero speed the Stribeck slope makes a slipping shaft locally unstable at up to
+        # ~8e4 1/s (break-away, sec. 8.3) and the stick test needs the instant ω reaches 0:
+        # resolve both with finer RK4 steps (module doc); elsewhere one step of h.
         # (a side without static friction has no Stribeck break-away: no fine steps)
         n_fine = 1
         if not smooth:
@@ -423,11 +490,21 @@ def plant_advance(x, d, p, u, n_steps, scratch) -> None:
             fric_r = p.mu_s_r > 0.0 or p.seal_s > 0.0 or (
                 rigid_c and (p.mu_s_y > 0.0 or p.sealpn_s > 0.0))
             fric_p = p.mu_s_y > 0.0 or p.sealpn_s > 0.0
+            n_max = int(p.n_fine_max)
+            n_min = int(p.n_fine_min)
+            adaptive = p.fine_adaptive > 0.5
             if fric_r and d[D_STUCK_R] < 0.5 and abs(x[X_WR]) < slow:
-                n_fine = N_FINE
+                if not adaptive or reaches_zero(x[X_WR], k4[X_WR], h):
+                    n_fine = n_max
+                else:
+                    n_fine = fine_steps_rig(x, p, aux, rigid_c, h, n_min, n_max)
             if fric_p and not rigid_c and d[D_STUCK_P] < 0.5 and abs(x[X_WP]) < slow:
-                n_fine = N_FINE
+                if not adaptive or reaches_zero(x[X_WP], k4[X_WP], h):
+                    n_fine = n_max
+                else:
+                    n_fine = max(n_fine, fine_steps_yoke(x, p, aux, h, n_min, n_max))
         hf = h / n_fine
+        d[D_RK_STEPS] += n_fine
         for _f in range(n_fine):
             derivatives(x, p, u, d, k1, aux)
             # the validation variant's smooth friction never sticks
@@ -464,7 +541,7 @@ def plant_advance(x, d, p, u, n_steps, scratch) -> None:
     d[D_ONSTOP] = aux[A_ONSTOP]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def plant_advance_rec(x, d, pa, u, n_steps, scratch) -> None:
     """:func:`plant_advance` with the record as a one-element array (fast to call from
     Python: the simulated rig node calls it every control period)."""

@@ -28,7 +28,7 @@ R_AIR = 287.05  # J/(kg K)
 RHO0 = 1.185  # kg/m^3, ISO 6358 reference density
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def iso6358_phi(r: float, b: float) -> float:
     """Flow function φ(r) of ISO 6358; linear in (1 - r) above r = 0.999 to avoid the
     infinite slope at r = 1."""
@@ -44,7 +44,7 @@ def iso6358_phi(r: float, b: float) -> float:
     return math.sqrt(1.0 - q * q)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mass_flow(p_up: float, p_down: float, C: float, b: float) -> float:
     """Signed mass flow [kg/s] from p_up to p_down (absolute pressures) through conductance C
     [m^3/(s Pa)]; negative when the flow reverses."""
@@ -53,7 +53,7 @@ def mass_flow(p_up: float, p_down: float, C: float, b: float) -> float:
     return -C * RHO0 * p_down * iso6358_phi(p_up / p_down, b)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def chamber_rate(
     p_abs: float, u_v: float, y: float, ydot: float, A_pn: float, V_d: float, n: float,
     T0: float, p_sup_abs: float, p_atm: float, C_max: float, b: float,
@@ -69,7 +69,7 @@ def chamber_rate(
     return n / V * (R_AIR * T0 * mdot - p_abs * A_pn * ydot)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def pi_step(
     e: float, integ: float, kp: float, ki: float, dt: float, dead_band: float
 ) -> tuple[float, float]:

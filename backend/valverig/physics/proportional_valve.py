@@ -17,12 +17,12 @@ from numba import njit
 DP_TR_PA = 1.0e5
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sqrt_law(dp: float) -> float:
     return dp / math.sqrt(abs(dp) + DP_TR_PA)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def edge_flows(y: float, P_s: float, P_cap: float, P_ann: float, K_v: float,
                C_L: float) -> tuple[float, float, float]:
     """(Q_cap, Q_ann, Q_P): flows into the cap and annulus chambers and drawn from supply."""
@@ -40,6 +40,6 @@ def edge_flows(y: float, P_s: float, P_cap: float, P_ann: float, K_v: float,
     return q_cap + leak_cap, q_ann + leak_ann, q_p + C_L * (2.0 * P_s - P_cap - P_ann)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def spool_accel(y: float, yd: float, i_cmd: float, wv: float, ev: float) -> float:
     return wv * wv * (i_cmd - y) - 2.0 * ev * wv * yd

@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .friction import STRIBECK_SPEED_M_S, STRIBECK_SPEED_RAD_S
 from .parameters import ControllerSettings, PositionerParameters, RigParameters
@@ -23,7 +24,7 @@ FIELDS = (
     "strategy", "smooth_friction", "seed", "rigid_j", "rigid_c", "io_q",
     # geometry and cylinder
     "R", "xp", "yc", "l0", "S", "A_cap", "A_ann", "V_dead", "Eb", "C_i", "P_max", "run",
-    "alpha_c", "alpha_o",
+    "alpha_c", "alpha_o", "tan_alpha_c",
     # strategy B node
     "V_node", "Q_pump", "k_rv", "wn_rv", "xi_rv", "Q_rv_max", "acc_V0", "acc_p0", "acc_kappa",
     "K_d", "dist_transit", "P_floor",
@@ -36,11 +37,13 @@ FIELDS = (
     "noise", "enc_q",
     # positioner under test
     "a_y", "A_pn", "V_dpn", "n_pn", "T0", "p_sup_abs", "F_s0", "k_s", "C_max", "b_crit", "T_v",
-    "Kp_pos", "Ki_pos", "db_pos", "T_pos_ref", "pos_every", "J_p0", "m_pn", "k_c", "c_c", "mu_s_y",
-    "mu_k_y", "r_j_y", "r_roll", "sealpn_k", "sealpn_s", "th_lo", "th_hi", "k_stop", "c_stop",
+    "Kp_pos", "Ki_pos", "db_pos", "T_pos_ref", "pos_every", "pos_phase", "J_p0", "m_pn", "k_c",
+    "c_c", "mu_s_y", "mu_k_y", "r_j_y", "r_roll", "sealpn_k", "sealpn_s", "th_lo", "th_hi",
+    "k_stop", "c_stop",
     # controllers
-    "h", "n_sub", "Tc", "wc_A", "revA_delay", "revA_ramp", "dp_min_A", "w_B", "kp_max_B",
-    "Psl_max", "revB_hold", "revB_ramp", "revB_tol", "a_vel",
+    "h", "n_sub", "Tc", "n_fine_max", "n_fine_min", "fine_adaptive", "wc_A", "revA_delay",
+    "revA_ramp", "dp_min_A", "w_B", "kp_max_B", "Psl_max", "revB_hold", "revB_ramp", "revB_tol",
+    "a_vel",
     "fAd00", "fAd01", "fAd10", "fAd11", "fBd0", "fBd1",
 )
 RECORD_DTYPE = np.dtype([(f, np.float64) for f in FIELDS])
@@ -59,8 +62,34 @@ class SimOptions:
     rigid_joints: bool = False
     smooth_friction: bool = False  # the validation variant of sec. 8.5
     noise: bool = True
+    # the positioner's 1 kHz clock runs free of the rig's: its phase against the rig's control
+    # period is drawn from the seed (sec. 6.4); False starts both clocks together
+    clock_phase: bool = True
     quantisation: bool = True
     io_resolution: bool = True  # round measurements and commands as the rig's I/O does
+    # the plant's fine RK4 steps through a Stribeck break-away (physics.md sec. 8.3, 8.5):
+    # at most ``fine_steps`` per step of ``dt_s``, as many as keep λ h_f <= 0.25 on the
+    # break-away mode (adaptive) or all of them below 10 v_St (False: the earlier scheme)
+    fine_steps: int = 32
+    adaptive_fine_steps: bool = True
+    fine_steps_min: int = 4  # adaptive: at least this many below 10 v_St
+
+
+@njit(cache=True)
+def _tan(x: float) -> float:
+    """tan computed by the compiled code (the loop's own libm call, so the constant it reads
+    is bit for bit what it would compute itself)."""
+    return math.tan(x)
+
+
+def clock_phase(seed: int, pos_every: int) -> int:
+    """The positioner clock's phase [plant steps, 0 .. pos_every-1] for a noise seed: a real
+    positioner samples on its own clock, so its phase against the rig's control period is
+    one more thing that differs from test to test (splitmix64 of the seed)."""
+    z = (int(seed) * 0x9E3779B97F4A7C15 + 0x632BE59BD9B4E019) & 0xFFFFFFFFFFFFFFFF
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & 0xFFFFFFFFFFFFFFFF
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & 0xFFFFFFFFFFFFFFFF
+    return int((z ^ (z >> 31)) % pos_every)
 
 
 def torque_class(profile: TorqueProfile, rig: RigParameters) -> float:
@@ -118,6 +147,7 @@ def build_record(
     run = profile.run_deg * DEG
     r["run"] = run
     r["alpha_c"], r["alpha_o"] = -0.5 * run, 0.5 * run
+    r["tan_alpha_c"] = _tan(-0.5 * run)  # the yoke's y(θ) = a (tan θ - tan θ_c), sec. 6.1
     # B node; adjustable compliance (sec. 4.6 item 3): p0 -> s_M p0, k -> k / s_M
     s_m = torque_class(profile, rig) if rig.adjustable_compliance else 1.0
     r["V_node"] = rig.node_volume_l * LITRE
@@ -184,7 +214,13 @@ def build_record(
         raise ValueError("the control period must be a whole number of plant steps")
     pos_every = max(1, round(1.0 / (pp.rate_hz * h)))
     r["h"], r["n_sub"], r["Tc"] = h, n_sub, n_sub * h
+    if options.fine_steps < 1:
+        raise ValueError("fine_steps must be at least 1")
+    r["n_fine_max"] = options.fine_steps
+    r["n_fine_min"] = min(max(options.fine_steps_min, 1), options.fine_steps)
+    r["fine_adaptive"] = float(options.adaptive_fine_steps)
     r["pos_every"] = pos_every
+    r["pos_phase"] = float(clock_phase(options.seed, pos_every)) if options.clock_phase else 0.0
     Tc = n_sub * h
     r["wc_A"] = 2 * math.pi * controller.flow_crossover_hz
     r["revA_delay"], r["revA_ramp"] = (controller.flow_reversal_delay_s,

@@ -16,20 +16,20 @@ from numba import njit
 SAFE_ORIFICE_REF_PA = 10.0e5
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def relief_accel(z: float, zd: float, P: float, Pref: float, k: float, wn: float,
                  xi: float) -> float:
     """z̈ of eq. (5) [m^3/s^3]."""
     return wn * wn * (k * (P - Pref) - z) - 2.0 * xi * wn * zd
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def relief_flow(z: float, q_max: float) -> float:
     """Discharged flow q_d [m^3/s]: never negative, never above Q_rv,max."""
     return min(max(z, 0.0), q_max)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def vented_flow(P: float, q_max: float) -> float:
     """Safe state: the de-energised valve as an orifice, q = Q_rv,max sqrt(P/10 bar)."""
     return q_max * math.sqrt(max(P, 0.0) / SAFE_ORIFICE_REF_PA)

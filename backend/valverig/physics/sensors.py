@@ -31,7 +31,7 @@ from .state import (
 _MASK = np.uint64(0xFFFFFFFFFFFFFFFF)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def rng_next(state) -> float:
     """Uniform (0, 1) from the splitmix64 state ``state[0]`` (a uint64 array of length 2)."""
     z = state[0] + np.uint64(0x9E3779B97F4A7C15)
@@ -42,7 +42,7 @@ def rng_next(state) -> float:
     return (float(z >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def rng_normal(state) -> float:
     """Standard normal (Box-Muller; the second value is discarded for simplicity)."""
     u1 = rng_next(state)
@@ -56,7 +56,7 @@ def new_rng(seed: int) -> np.ndarray:
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def sample(x, d, p, rng, m) -> None:
     """What the rig's I/O measures now: α (encoder), shaft torque M_c (+ noise), pressures."""
     q = p.enc_q
@@ -82,7 +82,7 @@ IO_VALVE = (3.0518509475997192e-05, 0.0, -1.0, 1.0)  # proportional-valve comman
 IO_SETPOINT = (0.002, -10.0, -10.0, 121.07)  # positioner setpoint [deg]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def io_round(v: float, scale: float, offset: float, lo: float, hi: float) -> float:
     """One value through the rig I/O: clipped to the range, rounded to the resolution (round
     half to even, as the bus codec does)."""
@@ -93,19 +93,19 @@ def io_round(v: float, scale: float, offset: float, lo: float, hi: float) -> flo
     return np.rint((v - offset) / scale) * scale + offset
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def angle_out_deg(alpha: float, run: float) -> float:
     """Rig angle α [rad] to the valve opening angle at the I/O [deg]."""
     return alpha / (math.pi / 180.0) + 0.5 * run / (math.pi / 180.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def angle_in_rad(deg: float, run: float) -> float:
     """Valve opening angle at the I/O [deg] to the rig angle α [rad]."""
     return (deg - 0.5 * run / (math.pi / 180.0)) * (math.pi / 180.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def io_measurements(m, p) -> None:
     """Apply the I/O resolution to a measurement vector in place (SI units)."""
     sa, oa, la, ha = IO_ANGLE
@@ -121,7 +121,7 @@ def io_measurements(m, p) -> None:
     m[M_PN] = src
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def sample_rec(x, d, pa, rng, m) -> None:
     """:func:`sample` with the record as a one-element array (fast to call from Python)."""
     sample(x, d, pa[0], rng, m)

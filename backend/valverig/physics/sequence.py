@@ -26,6 +26,12 @@ Every segment carries a ``role`` (plain, step, loop leg) so the trace metrics
 
 The simulator and the control worker execute the same :class:`ExpandedSequence`, which starts
 from the shared initial state (valve closed, sec. 8.6), so its duration is known beforehand.
+
+Size limits: at most :data:`MAX_SEGMENTS` segments (and :data:`MAX_PRIMITIVES` moves before
+ramps that go nowhere are dropped). :func:`check_size` counts both arithmetically from the
+step definitions, a ``cycles`` step's repetitions in closed form, before :func:`expand`
+allocates anything: a sequence of a thousand step series or of nested cycles is refused in
+milliseconds, naming the step (and its ``count`` or ``positions_deg``) that passes the limit.
 """
 
 from __future__ import annotations
@@ -52,6 +58,9 @@ MAX_SPEED_DEG_S = 12.0
 MIN_DWELL_S = 1.5
 MAX_DURATION_S = 7 * 24 * 3600.0
 MAX_SEGMENTS = 200_000
+# moves before the zero-length ramps are dropped: ramps to where the setpoint already is,
+# repeated in a cycle, would otherwise let a short sequence allocate without bound
+MAX_PRIMITIVES = 2 * MAX_SEGMENTS
 
 HOLD, RAMP = 0, 1
 ROLE_PLAIN, ROLE_STEP, ROLE_LOOP = 0, 1, 2
@@ -225,13 +234,16 @@ class ExpandedSequence:
         frac = np.clip((t - self.t0_s[i]) / np.maximum(self.t1_s[i] - self.t0_s[i], 1e-12), 0, 1)
         return self.phi0_deg[i] + frac * (self.phi1_deg[i] - self.phi0_deg[i])
 
-    def summary(self) -> list[dict]:
+    def summary(self, limit: int | None = None) -> list[dict]:
+        """The segments as JSON-like dicts, the first ``limit`` of them (None: all)."""
+        n = self.n if limit is None else min(limit, self.n)
         return [
             {"kind": "hold" if k == HOLD else ("step" if b == a else "ramp"),
              "t0_s": float(a), "t1_s": float(b), "from_deg": float(p0), "to_deg": float(p1),
              "role": _ROLE_NAMES[int(r)]}
-            for k, a, b, p0, p1, r in zip(self.kind, self.t0_s, self.t1_s, self.phi0_deg,
-                                          self.phi1_deg, self.roles(), strict=True)
+            for k, a, b, p0, p1, r in zip(self.kind[:n], self.t0_s[:n], self.t1_s[:n],
+                                          self.phi0_deg[:n], self.phi1_deg[:n],
+                                          self.roles()[:n], strict=True)
         ]
 
 
@@ -239,7 +251,9 @@ _ROLE_NAMES = {ROLE_PLAIN: "plain", ROLE_STEP: "step", ROLE_LOOP: "loop"}
 
 
 def expand(steps: list[Step], run_deg: float) -> ExpandedSequence:
-    """Expand a validated sequence for a profile of run ``run_deg`` (targets must lie in it)."""
+    """Expand a validated sequence for a profile of run ``run_deg`` (targets must lie in it).
+    Its size is checked first (:func:`check_size`): nothing is allocated for one too big."""
+    check_size(steps, run_deg)
     prims: list[tuple] = []  # (kind, duration, target[, role])
     issues: list[Issue] = []
     _expand_into(steps, run_deg, prims, issues, ())
@@ -356,7 +370,7 @@ def _expand_into(steps, run_deg, prims, issues, loc) -> None:
                         prims[start] = (HOLD, s.dwell_s, math.nan)
                     else:
                         prims.insert(start, (HOLD, s.dwell_s, math.nan))
-                if issues or len(prims) > MAX_SEGMENTS:
+                if issues:
                     return
 
 
@@ -397,3 +411,169 @@ def _current(prims) -> float:
         if prim[0] == RAMP:
             return prim[2]
     return 0.0
+
+
+@dataclass(frozen=True)
+class SequenceSize:
+    """What :func:`expand` would make: ``segments`` (after zero-length ramps are dropped) and
+    ``primitives`` (the moves before that)."""
+
+    segments: int
+    primitives: int
+
+
+def check_size(steps: list[Step], run_deg: float) -> SequenceSize:
+    """The size of the expansion, counted from the step definitions without building it;
+    :class:`SequenceError` beyond :data:`MAX_SEGMENTS` or :data:`MAX_PRIMITIVES`, located at
+    the step where the count passes the limit (a ``cycles`` step's ``count`` when its
+    repetitions do, a ``step_series``' ``positions_deg``). Exact for a valid sequence; the
+    targets' validity is :func:`expand`'s to report."""
+    counter = _SizeCounter(float(run_deg))
+    counter.steps(steps, ())
+    return SequenceSize(counter.segments, counter.primitives)
+
+
+class _SizeCounter:
+    """Walks the steps as :func:`_expand_into` does, keeping only counts and the two
+    positions the expansion's decisions depend on."""
+
+    def __init__(self, run_deg: float) -> None:
+        self.run_deg = run_deg
+        self.phi = 0.0  # the setpoint after the segments so far (expand's ``phi``)
+        self.cur = 0.0  # the target of the last ramp primitive (:func:`_current`)
+        self.segments = 0
+        self.primitives = 0
+        # inside the second and later repetitions of a cycles step, the limit is passed
+        # because of that step's count, whichever inner step the count passes it in
+        self.blame: tuple[str | int, ...] | None = None
+
+    def _check(self, loc: tuple[str | int, ...]) -> None:
+        if self.segments <= MAX_SEGMENTS and self.primitives <= MAX_PRIMITIVES:
+            return
+        if self.segments > MAX_SEGMENTS:
+            what = f"{MAX_SEGMENTS} segments (at least {self.segments} up to this step)"
+        else:
+            what = (f"{MAX_PRIMITIVES} moves, ramps that go nowhere included (at least "
+                    f"{self.primitives} up to this step)")
+        raise SequenceError([Issue(self.blame or loc, f"the sequence expands to more than "
+                                   f"{what}; use fewer steps or repetitions")])
+
+    def _hold(self) -> int:
+        self.primitives += 1
+        self.segments += 1
+        return HOLD
+
+    def _ramp(self, target: float) -> int:
+        self.primitives += 1
+        if not abs(target - self.phi) < 1e-12:  # expand drops a ramp that goes nowhere
+            self.segments += 1
+            self.phi = target
+        self.cur = target
+        return RAMP
+
+    def steps(self, steps: list[Step], loc: tuple[str | int, ...]) -> int | None:
+        """Count ``steps``; the kind of their first primitive (None: they make none)."""
+        first = None
+        for j, s in enumerate(steps):
+            here = (*loc, j)
+            kind = self._step(s, here)
+            first = kind if first is None else first
+            field = ("count" if isinstance(s, Cycles)
+                     else "positions_deg" if isinstance(s, StepSeries) else None)
+            self._check(here if field is None else (*here, field))
+        return first
+
+    def _beyond(self, angle_deg: float) -> bool:
+        return angle_deg > self.run_deg + 1e-9
+
+    def _step(self, s: Step, here: tuple[str | int, ...]) -> int | None:
+        if isinstance(s, Hold):
+            return self._hold()
+        if isinstance(s, Ramp):
+            return None if self._beyond(s.target_deg) else self._ramp(s.target_deg)
+        if isinstance(s, Stroke):
+            cur = self.cur
+            kinds = [self._hold()] if s.start_hold_s > 0 else []
+            if cur != 0.0:
+                kinds.append(self._ramp(0.0))
+            kinds.append(self._ramp(self.run_deg))
+            self._hold()
+            self._ramp(0.0)
+            return kinds[0]
+        if isinstance(s, StepChange):
+            if self._beyond(s.target_deg):
+                return None
+            self._ramp(s.target_deg)
+            self._hold()
+            if s.reversal_s > 0:
+                self._hold()
+            return RAMP
+        if isinstance(s, StepSeries):
+            return self._step_series(s)
+        if isinstance(s, RampLoop):
+            if self._beyond(s.from_deg) or self._beyond(s.to_deg):
+                return None
+            first = self._ramp(s.from_deg) if abs(self.cur - s.from_deg) > 1e-12 else HOLD
+            self._hold()
+            self._ramp(s.to_deg)
+            self._hold()
+            self._ramp(s.from_deg)
+            self._hold()
+            return first
+        assert isinstance(s, Cycles)
+        return self._cycles(s, here)
+
+    def _step_series(self, s: StepSeries) -> int | None:
+        run = self.run_deg
+        for pos in s.positions_deg:
+            if self._beyond(pos):
+                return None
+            for size in s.step_sizes_pct:
+                for d in s.directions:
+                    tgt = pos + (1.0 if d == "up" else -1.0) * size / 100.0 * run
+                    if tgt < -1e-9 or self._beyond(tgt):
+                        return None
+        first = None
+        for pos in s.positions_deg:
+            kind = self._ramp(pos) if abs(self.cur - pos) > 1e-12 else HOLD
+            first = kind if first is None else first
+            self._hold()
+            for size in s.step_sizes_pct:
+                for d in s.directions:
+                    self._ramp(pos + (1.0 if d == "up" else -1.0) * size / 100.0 * run)
+                    self._hold()
+                    self._hold()
+                    self._ramp(pos)
+                    self._hold()
+                    self._hold()
+        return first
+
+    def _cycles(self, s: Cycles, here: tuple[str | int, ...]) -> int | None:
+        inner = (*here, "steps")
+        first = self.steps(s.steps, inner)
+        outer_blame = self.blame
+        self.blame = outer_blame or (*here, "count")
+        try:
+            entry_before: tuple[float, float] | None = None
+            per_repetition = (0, 0)
+            k = 1
+            while k < s.count:
+                entry = (self.phi, self.cur)
+                if entry == entry_before:
+                    # the repetition before started where this one does: every one left
+                    # makes the same segments (in practice from the third on)
+                    n = s.count - k
+                    self.segments += n * per_repetition[0]
+                    self.primitives += n * per_repetition[1]
+                    self._check(here)
+                    break
+                segments, primitives = self.segments, self.primitives
+                if self.steps(s.steps, inner) != HOLD:
+                    self._hold()  # the dwell is inserted (else it replaces that hold)
+                entry_before = entry
+                per_repetition = (self.segments - segments, self.primitives - primitives)
+                self._check(here)
+                k += 1
+        finally:
+            self.blame = outer_blame
+        return first

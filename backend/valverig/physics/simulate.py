@@ -75,6 +75,7 @@ from .state import (
     D_ONSTOP,
     D_PANN,
     D_PCAP,
+    D_POS_CNT,
     D_QD,
     D_STUCK_P,
     D_STUCK_R,
@@ -118,6 +119,12 @@ TRACE_UNITS = {
     "on_stop": "1", "available_torque_nm": "N·m",
 }
 NTR = len(TRACE_CHANNELS)
+# channels only the offline simulator records, after TRACE_CHANNELS in its trace rows (the
+# worker's trace keeps TRACE_CHANNELS): the controller's run direction dir (+1 opening, -1
+# closing; Mfeed = dir · M_meas, sec. 4.1), from which a plot recovers what the torque
+# transducer reads (dir · torque_nm) without the sign flip of Mfeed at a reversal
+OFFLINE_CHANNELS = ("direction",)
+OFFLINE_UNITS = {"direction": "1"}
 # the channels the trace metrics read (:mod:`.trace_metrics`), in this order
 METRIC_CHANNELS = ("time_s", "setpoint_deg", "angle_deg", "torque_ref_nm", "torque_nm",
                    "available_torque_nm")
@@ -127,7 +134,7 @@ SETTLE_MAX_S = 2.0  # the longest settle tail after a sequence that ends with a 
 CHUNK_S = 2.0  # simulated seconds per compiled call when progress or trace rows are wanted
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def initial_state(x, d, p, prof_a, prof_o, prof_c) -> float:
     """The shared initial state of physics.md sec. 8.6; returns Mref(0)."""
     for i in range(x.shape[0]):
@@ -164,6 +171,9 @@ def initial_state(x, d, p, prof_a, prof_o, prof_c) -> float:
     d[D_STUCK_P] = 1.0
     d[D_DIST] = 1.0
     d[D_DIST_TGT] = 1.0
+    # the positioner's PI first runs pos_phase plant steps after t = 0 (its own clock)
+    pe = int(p.pos_every)
+    d[D_POS_CNT] = float((pe - int(p.pos_phase)) % pe)
     return m0
 
 
@@ -172,7 +182,7 @@ L_SEG, L_STROKE, L_LAST_RAMP, L_DONE = 0, 1, 2, 3
 NL = 4
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def new_loop_state(loop) -> None:
     loop[L_SEG] = 0.0
     loop[L_STROKE] = -1.0
@@ -180,7 +190,7 @@ def new_loop_state(loop) -> None:
     loop[L_DONE] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def sequence_samples(t_end_s, Tc) -> int:
     """Control samples of a sequence of ``t_end_s``: t = 0, Tc, ..., floor(T/Tc) Tc. Samples
     from this index on belong to the settle tail."""
@@ -194,7 +204,7 @@ def settled(k: int, n_seq: int, loop) -> bool:
     return k >= n_seq and loop[L_STROKE] < 0
 
 
-@njit(nogil=True, cache=True)
+@njit(nogil=True, cache=True, error_model="numpy", _nrt=False)
 def control_period(k, p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs, ndirs, m,
                    cs, o, loop, metrics, strokes, on_stop) -> float:
     """One control period at t_k = k Tc from the measurements ``m``: sequencer (the positioner
@@ -254,14 +264,14 @@ def control_period(k, p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs
     return a_ref
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def close_strokes(loop, strokes) -> None:
     """A stroke still pending when the sequence ends did not reach its target."""
     if loop[L_STROKE] >= 0:
         strokes[int(loop[L_STROKE])] = np.nan
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def measured_trace_row(tr, t, a_ref, m, o, p) -> None:
     """Trace channels 0-12 from what a rig measures and commands (the worker's trace)."""
     half = 0.5 * p.run
@@ -284,7 +294,7 @@ def measured_trace_row(tr, t, a_ref, m, o, p) -> None:
     tr[9] = m[M_PANN] / BAR
 
 
-@njit(nogil=True, cache=True)
+@njit(nogil=True, cache=True, error_model="numpy", _nrt=False)
 def worker_period(k, p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs, ndirs, io, m,
                   cs, o, loop, metrics, strokes, block, row) -> float:
     """The control worker's period in one compiled call: the rig's measurements ``io``
@@ -302,7 +312,7 @@ def worker_period(k, p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs,
     return a_ref
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def worker_period_rec(k, pa, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs, ndirs,
                       io, m, cs, o, loop, metrics, strokes, block, row) -> float:
     """:func:`worker_period` with the record passed as a one-element array: numba types an
@@ -311,7 +321,7 @@ def worker_period_rec(k, pa, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, 
                          ndirs, io, m, cs, o, loop, metrics, strokes, block, row)
 
 
-@njit(nogil=True, cache=True)
+@njit(nogil=True, cache=True, error_model="numpy", _nrt=False)
 def run_start(p, prof_a, prof_o, prof_c, rng, x, d, m, u, pending, cs, loop, scratch) -> None:
     """Set up one run: the shared initial state (physics.md sec. 8.6), the first measurement,
     the controller's start, the commands in force. Every array is the caller's: the run then
@@ -336,7 +346,7 @@ def run_start(p, prof_a, prof_o, prof_c, rng, x, d, m, u, pending, cs, loop, scr
     pending[U_THREF] = p.alpha_c
 
 
-@njit(nogil=True, cache=True)
+@njit(nogil=True, cache=True, error_model="numpy", _nrt=False)
 def run_periods(k0, k1, p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, dirs, ndirs, rng,
                 trace, row0, record, metrics, strokes, x, d, m, u, pending, cs, o, loop,
                 scratch) -> None:
@@ -364,6 +374,8 @@ def run_periods(k0, k1, p, prof_a, prof_o, prof_c, kinds, t0s, t1s, a0s, a1s, di
             tr[14] = d[D_ONSTOP]
             if p.strategy < 0.5:
                 tr[12] = d[D_DIST]
+            if tr.shape[0] > NTR:
+                tr[NTR] = o[O_DIR]
         # ZOH with one period of delay: apply what was computed at the previous sample
         u[U_I] = pending[U_I]
         u[U_PREF] = pending[U_PREF]
@@ -478,8 +490,9 @@ def _run(prep: _Prepared, record: bool, progress: ProgressHook | None = None,
     rows = record or metric_rows is not None
     # one compiled call, or pieces of CHUNK_S: the trace rows of a piece land in `block`
     chunk = max(1, round(CHUNK_S / tc)) if (rows or progress is not None) else n
-    block = np.full((min(chunk, n) if rows else 1, NTR), np.nan)
-    cols = {name: np.full(n, np.nan) for name in TRACE_CHANNELS} if record else None
+    names = TRACE_CHANNELS + OFFLINE_CHANNELS
+    block = np.full((min(chunk, n) if rows else 1, len(names)), np.nan)
+    cols = {name: np.full(n, np.nan) for name in names} if record else None
     x = np.zeros(16)
     d = new_discrete()
     rng = new_rng(prep.spec.options.seed)
@@ -501,7 +514,7 @@ def _run(prep: _Prepared, record: bool, progress: ProgressHook | None = None,
         done = int(metrics[MT_STEPS])
         if done > k:
             if cols is not None:
-                for i, name in enumerate(TRACE_CHANNELS):
+                for i, name in enumerate(names):
                     cols[name][k:done] = block[:done - k, i]
             if metric_rows is not None:
                 metric_rows.append(_metric_block(block[:done - k], prep))
@@ -514,7 +527,7 @@ def _run(prep: _Prepared, record: bool, progress: ProgressHook | None = None,
     tr = None
     tm = None
     if cols is not None:
-        tr = {name: cols[name][:steps] for name in TRACE_CHANNELS}
+        tr = {name: cols[name][:steps] for name in names}
         tr["available_torque_nm"] = available_torque_channel(
             tr["time_s"], tr["angle_deg"], prep.seq, prep.spec.positioner)
         tm = trace_metrics(tr, prep.seq)

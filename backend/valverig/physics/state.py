@@ -16,6 +16,7 @@ D_TA_R, D_TS_R, D_TA_P, D_TS_P, D_MC = 11, 12, 13, 14, 15
 D_PCAP, D_PANN, D_FHYD, D_QD = 16, 17, 18, 19
 D_ONSTOP = 20
 D_POS_REF, D_POS_REFINIT = 21, 22  # the positioner's filtered setpoint and its "started" flag
+D_RK_STEPS = 23  # RK4 steps taken, fine steps included (a diagnostic of the integrator's work)
 ND = 24
 
 # inputs held over a control period: valve command (A), Pref (B), distributor command (B:

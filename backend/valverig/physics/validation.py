@@ -143,8 +143,11 @@ class _Track:
 
 def radau_validation(t_start_s: float = 1.0, t_end_s: float = 6.0) -> ValidationResult:
     """Strategy B, nominal profile and sequence; compare over [t_start_s, t_end_s]."""
+    # both clocks together: the positioner's PI runs at the start of each interval, as the
+    # Radau track computes it
     spec = RunSpec(strategy="pressure_limitation",
-                   options=SimOptions(noise=False, quantisation=False, smooth_friction=True))
+                   options=SimOptions(noise=False, quantisation=False, smooth_friction=True,
+                                      clock_phase=False))
     prep = prepare(spec)
     p = prep.rec
     n_sub = int(p["n_sub"])

@@ -42,7 +42,7 @@ __all__ = [
 ]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def controller_init(cs, m, p, torque0: float) -> None:
     """Shared initial state (sec. 8.6): filter at Mref(0), rates and integrators 0, dir = +1,
     strategy B on the annulus at P* = Pstat."""
@@ -60,7 +60,7 @@ def controller_init(cs, m, p, torque0: float) -> None:
     cs[C_INIT] = 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def controller_step(cs, m, p, prof_a, prof_o, prof_c, seg_idx: int, kind: int, seg_dir: float,
                     next_dir: float, t_in: float, o) -> None:
     """One control period: filter the torque, estimate the speed, run strategy A or B."""

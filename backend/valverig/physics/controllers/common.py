@@ -14,7 +14,7 @@ O_I, O_PREF, O_DIST, O_PSTAR, O_MREF, O_MFEED, O_DIR, O_FDES = 0, 1, 2, 3, 4, 5,
 NO = 8
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def mref_at(alpha: float, direction: float, prof_a, prof_o, prof_c) -> float:
     """Mref at rig angle ``alpha`` on the opening (+1) or closing (-1) curve; linear
     interpolation on the profile grid, held constant beyond its ends."""
@@ -36,7 +36,7 @@ def mref_at(alpha: float, direction: float, prof_a, prof_o, prof_c) -> float:
     return curve[lo] + f * (curve[hi] - curve[lo])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def filter_torque(cs, p, m_raw: float) -> float:
     """Torque-feedback filter (2nd order, f_fb, ζ 0.707), discretised exactly (ZOH)."""
     f0 = cs[C_F0]
@@ -47,7 +47,7 @@ def filter_torque(cs, p, m_raw: float) -> float:
     return cs[C_F0]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def speed_estimate(cs, p, alpha_m: float) -> float:
     """α̇ from the encoder: difference plus a first-order low-pass (50 Hz default)."""
     diff = (alpha_m - cs[C_APREV]) / p.Tc
@@ -56,6 +56,6 @@ def speed_estimate(cs, p, alpha_m: float) -> float:
     return cs[C_VEL]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def sat(v: float, lim: float) -> float:
     return min(max(v, -lim), lim)

@@ -38,7 +38,7 @@ from .common import (
 P_CAV_MARGIN = 0.5e5
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def flow_control_step(cs, m, p, mf: float, vel: float, prof_a, prof_o, prof_c, seg_idx: int,
                       hold: bool, reversal: bool, next_dir: float, t_in: float, o) -> None:
     alpha = m[M_ALPHA]

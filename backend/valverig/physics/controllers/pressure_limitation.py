@@ -41,17 +41,17 @@ from .common import (
 )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _area(p, direction: float) -> float:
     return p.A_ann if direction > 0 else p.A_cap
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _pstat(p, alpha: float, tau: float, direction: float, prof_a, prof_o, prof_c) -> float:
     return mref_at(alpha, direction, prof_a, prof_o, prof_c) / (tau * _area(p, direction))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def pressure_limitation_step(cs, m, p, mf: float, prof_a, prof_o, prof_c, seg_idx: int,
                              reversal: bool, next_dir: float, t_in: float, o) -> None:
     alpha = m[M_ALPHA]
