@@ -51,10 +51,29 @@ export function plainMessage(status, detail) {
   }
 }
 
+// the page-wide loading indicator (#busy): shown while a request has been waiting for more
+// than BUSY_MS; background requests (polling) never show it
+const BUSY_MS = 300;
+let pending = 0;
+let busyTimer = null;
+function busy(delta) {
+  pending += delta;
+  const el = document.getElementById("busy");
+  if (!el) return;
+  if (pending > 0 && !busyTimer && el.hidden) busyTimer = setTimeout(() => { busyTimer = null; if (pending > 0) el.hidden = false; }, BUSY_MS);
+  if (pending <= 0) { pending = 0; clearTimeout(busyTimer); busyTimer = null; el.hidden = true; }
+}
+
 let unauthorizedHandler = null;
 export function onUnauthorized(fn) { unauthorizedHandler = fn; }
 
-export async function api(path, { method = "GET", body, headers = {}, raw = false, signal, quiet401 = false } = {}) {
+export async function api(path, opts = {}) {
+  if (opts.background) return request(path, opts);
+  busy(1);
+  try { return await request(path, opts); } finally { busy(-1); }
+}
+
+async function request(path, { method = "GET", body, headers = {}, raw = false, signal, quiet401 = false } = {}) {
   const h = { Accept: "application/json", ...headers };
   let payload = body;
   if (body !== undefined && typeof body !== "string" && !(body instanceof FormData) && !(body instanceof Blob)) {
@@ -89,10 +108,10 @@ export function qs(params) {
 }
 
 // every item of a paged list (limit 500 per page)
-export async function all(path, params = {}) {
+export async function all(path, params = {}, opts = {}) {
   const out = [];
   for (let offset = 0; ; offset += 500) {
-    const page = await api(path + qs({ ...params, limit: 500, offset }));
+    const page = await api(path + qs({ ...params, limit: 500, offset }), opts);
     out.push(...page.items);
     if (out.length >= page.total || !page.items.length) return out;
   }

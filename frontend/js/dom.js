@@ -1,5 +1,7 @@
 // DOM helpers. Every string becomes a text node or an attribute value: nothing user-supplied is
-// ever parsed as HTML (no innerHTML anywhere in the frontend).
+// ever parsed as HTML (no innerHTML anywhere in the frontend). null, undefined and false
+// children are skipped (the DOM's own append would write them as the text "null").
+import { fmtInstant } from "./time.js";
 
 export function h(tag, attrs = {}, ...children) {
   const el = document.createElement(tag);
@@ -24,6 +26,9 @@ export function append(el, children) {
   return el;
 }
 
+// append children to el, skipping null/undefined/false (use instead of el.append)
+export function put(el, ...children) { return append(el, children); }
+
 export function clear(el) { while (el.firstChild) el.removeChild(el.firstChild); return el; }
 
 export function fmtNum(v, digits = 4) {
@@ -33,16 +38,17 @@ export function fmtNum(v, digits = 4) {
   return Number(v.toPrecision(digits)).toString();
 }
 
-// local time with its UTC offset, e.g. 2026-12-13 07:23:52 +01:00
+// a time in the chosen time zone (time.js) with its UTC offset, e.g. 2026-12-13 07:23:52 +01:00
 export function fmtTime(iso) {
   if (!iso) return "–";
-  const d = new Date(iso);
-  if (Number.isNaN(d.getTime())) return String(iso);
-  const p = (n) => String(n).padStart(2, "0");
-  const off = -d.getTimezoneOffset();
-  const sign = off >= 0 ? "+" : "-";
-  return `${d.getFullYear()}-${p(d.getMonth() + 1)}-${p(d.getDate())} ${p(d.getHours())}:${p(d.getMinutes())}:${p(d.getSeconds())} ` +
-    `${sign}${p(Math.floor(Math.abs(off) / 60))}:${p(Math.abs(off) % 60)}`;
+  const ms = Date.parse(iso);
+  if (Number.isNaN(ms)) return String(iso);
+  return fmtInstant(ms);
+}
+
+// a Unix time in seconds (e.g. loop timing's t0_unix_s), as a time
+export function fmtUnix(s) {
+  return typeof s === "number" && Number.isFinite(s) ? fmtInstant(s * 1000) : "–";
 }
 
 export function fmtDuration(s) {

@@ -3,10 +3,11 @@
 // playback queue (the trace arrives in chunks of about 0.1 s; releasing each over two frames
 // keeps the picture moving smoothly at the cost of one frame of extra delay).
 import { api } from "./api.js";
-import { h, clear, badge, fmtDuration } from "./dom.js";
-import { timePlot, xyPlot, LiveBuffer, COLOURS } from "./plots.js";
-import { can, banner } from "./ui.js";
+import { h, put, clear, badge, fmtDuration } from "./dom.js";
+import { timePlot, xyPlot, plotFigure, describeSeries, LiveBuffer, COLOURS } from "./plots.js";
+import { can, banner, confirmDialog } from "./ui.js";
 import { stepDurations, stepLabel } from "./sequence.js";
+import { abortReason } from "./errors.js";
 
 const FRAME_MS = 30; // 33 frames/s at most: 20 or more on a busy machine
 const LAG_S = 0.1;
@@ -24,22 +25,27 @@ export function liveRun(container, run, { onEnd, onStatus, height = 220 } = {}) 
   const durations = stepDurations(steps, run.snapshot?.profile?.run_deg || 90, run.expected_duration_s);
   const stepEls = steps.map((s) => h("span", {}, stepLabel(s)));
   const cancelBtn = can("technician") ? h("button", { class: "danger", id: "cancel-run", onclick: cancel }, "Cancel run") : null;
+  const endEl = h("div", { id: "live-end", role: "status" });
   const plotsEl = h("div", { class: "plots" });
   const waiting = h("p", { class: "muted", id: "live-waiting" }, run.status === "queued" ? "Queued: waiting for the rig…" : "Waiting for data…");
-  clear(container).append(
+  put(clear(container),
     h("div", { class: "card" },
       h("div", { class: "actions" }, h("strong", {}, `Run ${run.id}`), statusEl,
         h("span", {}, "elapsed ", elapsedEl), h("span", {}, "remaining ", remainingEl), cancelBtn),
-      h("div", { class: "progress", id: "live-progress" }, bar),
-      h("div", { class: "steps", id: "live-steps" }, stepEls)),
+      h("div", { class: "progress", id: "live-progress", role: "progressbar", "aria-label": "progress of the run", "aria-valuemin": "0", "aria-valuemax": "100", "aria-valuenow": "0" }, bar),
+      h("div", { class: "steps", id: "live-steps" }, stepEls), endEl),
     waiting, plotsEl);
 
-  let buffer = null; let plots = []; let names = [];
+  let buffer = null; let plots = []; let names = []; const captions = []; let captionAt = 0;
   const queue = []; let latest = null; let playhead = null; let lastTick = performance.now();
   let ended = false;
 
   async function cancel() {
     cancelBtn.disabled = true;
+    const sure = await confirmDialog({ title: `Cancel run ${run.id}?`, danger: true, confirm: "Cancel the run", cancel: "Keep running",
+      body: [h("p", {}, "The rig goes to its safe state at once (relief valve open, both chambers to tank) and then depressurises."),
+        h("p", {}, "The run ends as cancelled: it keeps what was measured so far, but is not judged.")] });
+    if (!sure || ended) { if (!ended) cancelBtn.disabled = false; return; }
     try { await api(`/runs/${run.id}/cancel`, { method: "POST", body: {} }); banner("Cancel requested: the rig goes to its safe state.", "info"); } catch (err) { banner(err.message); cancelBtn.disabled = false; }
   }
 
@@ -47,7 +53,7 @@ export function liveRun(container, run, { onEnd, onStatus, height = 220 } = {}) 
     names = ["time_s", ...["torque_ref_nm", "torque_nm", "angle_deg", "setpoint_deg", "pressure_bar", "pressure_ref_bar"].filter((c) => channels.includes(c))];
     buffer = new LiveBuffer(names, 8192);
     waiting.remove();
-    const mk = (title, id) => { const el = h("div", { class: "plot-canvas" }); plotsEl.append(h("div", { class: "plot", id }, h("h3", {}, title), el)); return el; };
+    const mk = (title, id) => { const f = plotFigure(title, id, { caption: "Waiting for data." }); plotsEl.append(f.fig); captions.push(f.caption); return f.el; };
     const has = (c) => names.includes(c);
     const torque = [has("torque_ref_nm") && ["torque_ref_nm", "reference Mref", COLOURS.ref, 2], has("torque_nm") && ["torque_nm", "measured M", COLOURS.meas, 1]].filter(Boolean);
     plots.push({ kind: "t", chans: torque.map((s) => s[0]), u: timePlot(mk("Torque against time", "live-torque-time"), { height, yLabel: `torque [${units.torque_nm || "N·m"}]`, sync: `live${run.id}`, series: torque.map(([, label, stroke, width]) => ({ label, stroke, width })) }) });
@@ -68,8 +74,19 @@ export function liveRun(container, run, { onEnd, onStatus, height = 220 } = {}) 
     liveStats.frames.push(performance.now()); if (liveStats.frames.length > 200) liveStats.frames.splice(0, 100);
     const elapsed = buffer.lastTime ?? 0;
     elapsedEl.textContent = fmtDuration(elapsed);
-    remainingEl.textContent = fmtDuration(Math.max(0, run.expected_duration_s - elapsed));
-    bar.style.width = `${Math.min(100, (100 * elapsed) / run.expected_duration_s).toFixed(1)}%`;
+    if (!ended) remainingEl.textContent = fmtDuration(Math.max(0, run.expected_duration_s - elapsed));
+    const done = Math.min(100, (100 * elapsed) / run.expected_duration_s);
+    bar.style.width = `${done.toFixed(1)}%`;
+    bar.parentElement.setAttribute("aria-valuenow", done.toFixed(0));
+    const now = performance.now();
+    if (now - captionAt > 1000 || ended) {
+      // the plots' text alternative, at most once a second
+      captionAt = now;
+      plots.forEach((p, i) => {
+        const vals = p.chans.map((c) => [c.replace(/_nm$|_deg$|_bar$/, ""), buffer.view(c), c.endsWith("_nm") ? "N·m" : c.endsWith("_deg") ? "deg" : "bar"]);
+        captions[i].textContent = `${fmtDuration(elapsed)} of data: ${describeSeries(vals)}.`;
+      });
+    }
     let acc = 0;
     durations.forEach((d, i) => { stepEls[i].className = elapsed >= acc + d ? "done" : elapsed >= acc ? "current" : ""; acc += d; });
   }
@@ -105,8 +122,15 @@ export function liveRun(container, run, { onEnd, onStatus, height = 220 } = {}) 
     if (s.status === "running" && waiting.isConnected) waiting.textContent = "Running: waiting for data…";
     if (TERMINAL.has(s.status)) {
       ended = true; es.close();
+      // the run is over: no time remains, whatever the estimate said
+      remainingEl.textContent = "–";
+      const why = s.abort_reason ? abortReason(s.abort_reason) : null;
+      clear(endEl).append(h("p", { class: s.status === "finished" ? "" : "error" }, `Run ${run.id} ${s.status}`,
+        s.verdict ? `: ${s.verdict.toUpperCase()}` : "", why ? ` — ${why.plain}` : "", why && why.next ? ` ${why.next}` : ""));
       if (buffer) { tick(); while (queue.length) { buffer.push(queue.shift()); } draw(); }
       if (cancelBtn) cancelBtn.remove();
+      const dlg = document.getElementById("confirm-dialog");
+      if (dlg) dlg.querySelector("#confirm-cancel").click();
       if (onEnd) onEnd(s);
     }
   });

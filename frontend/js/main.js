@@ -3,6 +3,7 @@ import { api, onUnauthorized } from "./api.js";
 import { h, clear } from "./dom.js";
 import { route, render, navigate } from "./router.js";
 import { session, banner } from "./ui.js";
+import { timeZone, setTimeZone, zoneChoices, browserZone } from "./time.js";
 import { signinPage } from "./pages/signin.js";
 import { rigsPage, rigFormPage } from "./pages/rigs.js";
 import { runPage } from "./pages/run.js";
@@ -32,7 +33,13 @@ export function renderHeader() {
   const who = clear(document.getElementById("who"));
   if (!session.user) return;
   nav.append(...NAV.map(([href, section, label]) => h("a", { href, dataset: { section } }, label)));
-  who.append(h("span", { id: "who-name" }, session.user.name), h("span", { class: "role", id: "who-role" }, session.user.role),
+  // times are shown in this zone, with their offset (time.js)
+  const zone = timeZone();
+  const tz = h("select", { id: "tz-select", "aria-label": "Time zone of the times shown", title: "times are shown in this time zone" },
+    zoneChoices().map((z) => h("option", { value: z, selected: z === zone }, z === browserZone() ? `${z} (this browser)` : z)));
+  tz.addEventListener("change", () => { setTimeZone(tz.value); render(); });
+  who.append(h("label", { class: "tz", for: "tz-select" }, "Times in"), tz,
+    h("span", { id: "who-name" }, session.user.name), h("span", { class: "role", id: "who-role" }, session.user.role),
     h("button", { class: "secondary", id: "signout", onclick: signOut }, "Sign out"));
 }
 

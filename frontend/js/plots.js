@@ -1,8 +1,36 @@
 // uPlot charts (canvas): time plots with shared cursor and drag-to-zoom, x-y plots (mode 2),
 // and the bounded min/max buffer that feeds the live plots.
 import uPlot from "/vendor/uplot/uPlot.esm.js";
+import { h } from "./dom.js";
 
 export { uPlot };
+
+// A plot's place on the page: a figure with its title and a caption that says in words what
+// the canvas shows (its text alternative); the canvas itself is hidden from screen readers.
+// Returns {fig, el: the canvas's container, caption}.
+export function plotFigure(title, id, { caption = "", level = "h3" } = {}) {
+  const el = h("div", { class: "plot-canvas", "aria-hidden": "true" });
+  const cap = h("figcaption", { class: "plot-summary", id: `${id}-caption` }, caption);
+  const fig = h("figure", { class: "plot", id, "aria-labelledby": `${id}-title`, "aria-describedby": `${id}-caption` },
+    h(level, { id: `${id}-title`, class: "plot-title" }, title), el, cap);
+  return { fig, el, caption: cap };
+}
+
+function finiteRange(values) {
+  let lo = Infinity; let hi = -Infinity; let n = 0;
+  for (const v of values || []) if (v !== null && Number.isFinite(v)) { n++; if (v < lo) lo = v; if (v > hi) hi = v; }
+  return n ? [lo, hi, n] : null;
+}
+
+const short = (v) => Number(v.toPrecision(4)).toString();
+
+// "label: 1600 to 5000 N·m" for each [label, values, unit]
+export function describeSeries(list) {
+  return list.map(([label, values, unit]) => {
+    const r = finiteRange(values);
+    return r ? `${label}: ${short(r[0])} to ${short(r[1])}${unit ? ` ${unit}` : ""}` : `${label}: no values`;
+  }).join("; ");
+}
 
 export const COLOURS = { ref: "#1f77b4", meas: "#d62728", angle: "#2ca02c", setpoint: "#9467bd",
   pressure: "#ff7f0e", pressureRef: "#17becf", open: "#1f77b4", close: "#d62728", extra: ["#8c564b", "#e377c2", "#7f7f7f", "#bcbd22"] };

@@ -3,7 +3,8 @@
 // plots (run page), calibrations and their due dates (rig page).
 import { api } from "./api.js";
 import { h, clear, fmtNum, fmtDuration, table } from "./dom.js";
-import { timePlot, xyPlot, COLOURS } from "./plots.js";
+import { timePlot, xyPlot, plotFigure, describeSeries, COLOURS } from "./plots.js";
+import { wordsOf, whereIn } from "./errors.js";
 
 export const TEMPLATES = {
   step_series: { type: "step_series", positions_deg: [22.5, 45, 67.5], step_sizes_pct: [0.5, 1, 2, 5, 10], directions: ["up", "down"], settle_s: 4, reversal_s: 3 },
@@ -40,9 +41,10 @@ export function sequencePreview() {
       try {
         const p = await api("/jobs/sequence-preview", { method: "POST", body: { profile_id: profileId, sequence } });
         if (mine !== token) return;
-        const plotEl = h("div", { class: "plot", id: "preview-plot" });
+        const f = plotFigure("Setpoint against time", "preview-plot", { level: "h2", caption: `The setpoint of the expanded sequence: ${p.n_segments} segments over ${fmtDuration(p.duration_s)}.` });
+        const plotEl = f.el;
         show(h("div", {}, h("strong", { id: "preview-duration" }, `expanded: ${p.n_segments} segments, ${fmtDuration(p.duration_s)} (${fmtNum(p.duration_s, 6)} s)`),
-          plotEl,
+          f.fig,
           h("details", {}, h("summary", {}, "segments"), table(["kind", "role", "from [s]", "to [s]", "from [deg]", "to [deg]"],
             p.segments.slice(0, 200).map((s) => h("tr", {}, h("td", {}, s.kind), h("td", {}, s.role), h("td", { class: "num" }, fmtNum(s.t0_s)), h("td", { class: "num" }, fmtNum(s.t1_s)),
               h("td", { class: "num" }, fmtNum(s.from_deg)), h("td", { class: "num" }, fmtNum(s.to_deg)))), { id: "preview-segments" }))));
@@ -52,7 +54,12 @@ export function sequencePreview() {
         plot = timePlot(plotEl, { series: [{ label: "setpoint [deg]", stroke: COLOURS.setpoint }], yLabel: "deg", height: 180, data: [xs, ys] });
       } catch (err) {
         if (mine !== token) return;
-        const where = (err.detail || []).map((d) => `${(d.loc || []).filter((x) => x !== "body").join(".")}: ${d.msg}`);
+        const where = [...new Set((err.detail || []).map((d) => {
+          const [, field, ...rest] = d.loc || [];
+          const where = whereIn(d.type === "extra_forbidden" ? rest.slice(0, -1) : rest);
+          const at = field === "sequence" ? where : [field, where].filter(Boolean).join(", ");
+          return `${at ? `${at}: ` : ""}${wordsOf(d)}`;
+        }))];
         show(h("span", { class: "error", id: "preview-error" }, where.length ? where.join("; ") : err.message));
       }
     }, 250);
@@ -98,35 +105,55 @@ export async function testTypePlots(runId, metrics, el) {
     el.append(h("h2", {}, "Step responses"), table(["t [s]", "from", "to", "step [%]", "realised [%]", "gain", "Td [s]", "T63 [s]", "T86 [s]", "overshoot [%]", "settling [s]", "τ [s]"],
       steps.map((s) => h("tr", {}, ...[s.t_step_s, s.from_deg, s.commanded_deg, s.commanded_step_pct, s.realised_step_pct, s.travel_gain, s.dead_time_s, s.t63_s, s.t86_s, s.overshoot_pct, s.settling_time_s, s.time_constant_s]
         .map((v) => h("td", { class: "num" }, fmtNum(v, 3))))), { id: "step-table" }));
-    const pe = h("div", { class: "plot", id: "step-plot" }); el.append(pe);
-    const shown = steps.slice(0, 8);
-    const data = [null];
-    for (const s of shown) {
+    // each step's response against time since the step, as a fraction of its commanded change
+    // (1 = at the new setpoint; never a near-zero divisor: steps are 0.5 % of the run or more);
+    // a step that did not move (its final position, the mean of the window's last fifth, less
+    // than a quarter of the commanded change or 0.02 deg from the start) is left out and named
+    const responses = [];
+    const still = [];
+    for (const s of steps) {
+      if (responses.length >= 8) break;
       const settle = Number.isFinite(s.window_s) ? s.window_s : 5;
       const tr = await api(`/runs/${runId}/trace?channels=angle_deg&t0_s=${s.t_step_s}&t1_s=${s.t_step_s + settle}&max_points=600`);
-      const t = tr.channels.time_s; const a = tr.channels.angle_deg;
-      const r = (s.realised_step_pct / 100) || 1;
-      const x0 = a[0];
-      data.push([t.map((v) => v - s.t_step_s), a.map((v) => (v - x0) / (r * (metrics._span_deg || 90)))]);
+      const t = tr.channels.time_s; const a = tr.channels.angle_deg.map((v) => (v === null ? NaN : v));
+      const n = a.length;
+      const tail = a.slice(Math.floor(0.8 * n)).filter(Number.isFinite);
+      const a0 = a.find(Number.isFinite);
+      const moved = tail.length && a0 !== undefined ? tail.reduce((x, y) => x + y, 0) / tail.length - a0 : 0;
+      const wanted = (s.commanded_deg ?? 0) - (s.from_deg ?? 0);
+      if (!wanted || !(Math.abs(moved) >= Math.max(0.02, 0.25 * Math.abs(wanted)))) { still.push(s); continue; }
+      responses.push({ s, data: [t.map((v) => v - s.t_step_s), a.map((v) => (Number.isFinite(v) ? (v - a0) / wanted : null))] });
     }
-    plots.push(xyPlot(pe, { series: shown.map((s, i) => ({ label: `${fmtNum(s.commanded_step_pct, 3)} % at ${fmtNum(s.from_deg, 3)}°`, stroke: [COLOURS.ref, COLOURS.meas, COLOURS.angle, COLOURS.setpoint, ...COLOURS.extra][i % 8] })),
-      xLabel: "time since the step [s]", yLabel: "fraction of the realised step", height: 240, data }));
+    const label = (s) => `${fmtNum(s.commanded_step_pct, 3)} % at ${fmtNum(s.from_deg, 3)}°`;
+    const caption = `${responses.length} step response(s), as fractions of the commanded step (1 = at the new setpoint): ` +
+      `${responses.map(({ s }) => `${label(s)} (T86 ${fmtNum(s.t86_s, 3)} s, overshoot ${fmtNum(s.overshoot_pct, 3)} %)`).join("; ") || "none moved"}.` +
+      (still.length ? ` Left out, they did not move: ${still.map(label).join(", ")}.` : "");
+    const f = plotFigure("Step responses, normalised", "step-plot", { caption });
+    el.append(f.fig);
+    if (responses.length) {
+      plots.push(xyPlot(f.el, { series: responses.map(({ s }, i) => ({ label: label(s), stroke: [COLOURS.ref, COLOURS.meas, COLOURS.angle, COLOURS.setpoint, ...COLOURS.extra][i % 8] })),
+        xLabel: "time since the step [s]", yLabel: "fraction of the commanded step", height: 240, data: [null, ...responses.map((r) => r.data)] }));
+    }
   }
   if (loops.length) {
     el.append(h("h2", {}, "Hysteresis loops"), table(["from [deg]", "to [deg]", "speed [deg/s]", "dead band + hysteresis [%]", "dynamic error band [%]"],
       loops.map((l) => h("tr", {}, ...[l.from_deg, l.to_deg, l.speed_deg_s, l.dead_band_hysteresis_pct, l.dynamic_error_band_pct].map((v) => h("td", { class: "num" }, fmtNum(v, 4))))), { id: "loop-table" }));
-    const pe = h("div", { class: "plot", id: "loop-plot" }); el.append(pe);
     const tr = await api(`/runs/${runId}/trace?channels=setpoint_deg,angle_deg&max_points=4000`);
     const sp = tr.channels.setpoint_deg; const an = tr.channels.angle_deg;
     const lo = Math.min(...loops.map((l) => l.from_deg)); const hi = Math.max(...loops.map((l) => l.to_deg));
     const xs = []; const ys = [];
     sp.forEach((v, i) => { if (v >= lo && v <= hi) { xs.push(v); ys.push(an[i] - v); } });
-    plots.push(xyPlot(pe, { series: [{ label: "position error against setpoint", stroke: COLOURS.meas, points: true, size: 3 }], xLabel: "setpoint [deg]", yLabel: "position - setpoint [deg]", height: 240, data: [null, [xs, ys]] }));
+    const f = plotFigure("Position error against setpoint", "loop-plot", { caption: `Position minus setpoint over the loops' range (${fmtNum(lo, 3)} to ${fmtNum(hi, 3)} deg): ` +
+      `${describeSeries([["error", ys, "deg"]])}; ${loops.map((l) => `dead band + hysteresis ${fmtNum(l.dead_band_hysteresis_pct, 3)} %, dynamic error band ${fmtNum(l.dynamic_error_band_pct, 3)} %`).join("; ")}.` });
+    el.append(f.fig);
+    plots.push(xyPlot(f.el, { series: [{ label: "position error against setpoint", stroke: COLOURS.meas, points: true, size: 3 }], xLabel: "setpoint [deg]", yLabel: "position - setpoint [deg]", height: 240, data: [null, [xs, ys]] }));
   }
   if (end.cycle && end.cycle.length) {
     el.append(h("h2", {}, "Endurance trend"), h("p", { id: "endurance-summary" }, `cycles completed ${end.cycles_completed}; stroke time drift ${fmtNum(end.stroke_time_drift_s, 3)} s (${fmtNum(end.stroke_time_trend_s_per_cycle, 3)} s/cycle); torque margin drift ${fmtNum(end.torque_margin_drift, 3)} (${fmtNum(end.torque_margin_trend_per_cycle, 3)}/cycle)`));
-    const pe = h("div", { class: "plot", id: "endurance-plot" }); el.append(pe);
-    plots.push(timePlot(pe, { xLabel: "cycle", yLabel: "s / margin", height: 220,
+    const f = plotFigure("Stroke times and torque margin per cycle", "endurance-plot", { caption: `${end.cycle.length} cycles: ` +
+      `${describeSeries([["open stroke", end.open_stroke_time_s, "s"], ["close stroke", end.close_stroke_time_s, "s"], ["torque margin", end.torque_margin_min, ""]])}.` });
+    el.append(f.fig);
+    plots.push(timePlot(f.el, { xLabel: "cycle", yLabel: "s / margin", height: 220,
       series: [{ label: "open stroke [s]", stroke: COLOURS.open }, { label: "close stroke [s]", stroke: COLOURS.close }, { label: "torque margin", stroke: COLOURS.angle }],
       data: [end.cycle, end.open_stroke_time_s, end.close_stroke_time_s, end.torque_margin_min] }));
   }
@@ -137,8 +164,8 @@ export async function testTypePlots(runId, metrics, el) {
 export function calibrationCard(rig, { admin, onAdded }) {
   const cal = rig.calibration || { state: "none", sensors: [], missing_sensors: [] };
   const form = admin ? h("form", { class: "actions", dataset: { rig: rig.name }, id: `cal-form-${rig.name}` },
-    h("select", { name: "sensor" }, ["torque_transducer", "angle_encoder", "pressure_transducer_cap", "pressure_transducer_annulus", "pressure_transducer_source"].map((s) => h("option", { value: s }, s))),
-    h("input", { name: "certificate_id", placeholder: "certificate id", required: true }),
+    h("label", {}, "sensor ", h("select", { name: "sensor" }, ["torque_transducer", "angle_encoder", "pressure_transducer_cap", "pressure_transducer_annulus", "pressure_transducer_source"].map((s) => h("option", { value: s }, s)))),
+    h("label", {}, "certificate ", h("input", { name: "certificate_id", placeholder: "certificate id", required: true })),
     h("label", {}, "calibrated ", h("input", { name: "calibrated_on", type: "date", required: true })),
     h("label", {}, "due ", h("input", { name: "due_on", type: "date", required: true })),
     h("button", { type: "submit" }, "Add calibration"), h("span", { class: "error", dataset: { role: "cal-error" } })) : null;

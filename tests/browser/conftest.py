@@ -37,6 +37,7 @@ class Served:
     base: str
     api: httpx.Client
     log: Path
+    db_url: str  # the service's SQLite database, for tests that set up state directly
 
 
 @pytest.fixture(scope="session")
@@ -56,7 +57,8 @@ def _serve(tmp_path_factory: pytest.TempPathFactory, pacing: str) -> Iterator[Se
         _unavailable("uPlot is not installed in frontend/node_modules (run `make install`)")
     tmp = tmp_path_factory.mktemp("served")
     port = _free_port()
-    env = {**os.environ, "VALVERIG_DATABASE_URL": f"sqlite:///{tmp / 'v.db'}",
+    db_url = f"sqlite:///{tmp / 'v.db'}"
+    env = {**os.environ, "VALVERIG_DATABASE_URL": db_url,
            "VALVERIG_ADMIN_PASSWORD": ADMIN_PASSWORD, "VALVERIG_SIM_PACING": pacing}
     log = tmp / "serve.log"
     with log.open("wb") as out:
@@ -78,7 +80,7 @@ def _serve(tmp_path_factory: pytest.TempPathFactory, pacing: str) -> Iterator[Se
                          data={"username": "admin", "password": ADMIN_PASSWORD}).json()
         api = httpx.Client(base_url=f"{base}/api/v1", timeout=20,
                            headers={"Authorization": f"Bearer {tok['access_token']}"})
-        yield Served(base, api, log)
+        yield Served(base, api, log, db_url)
         api.close()
     finally:
         if proc.poll() is None:

@@ -7,6 +7,8 @@ the paper's, box plots of the degradation, the nominal traces and the PDF report
 from __future__ import annotations
 
 import io
+import json
+import re
 import time
 
 import pytest
@@ -58,6 +60,8 @@ def test_campaign_page(served, page):
     t_open = time.monotonic()
     page.goto(f"{base}/campaigns/{cid}")
     page.wait_for_selector("#table-IV")
+    text = page.inner_text("#campaign-progress")
+    assert "simulations" in text and " runs" not in text, text  # the units are simulations
     end = time.monotonic() + 180
     while served.api.get(f"/campaigns/{cid}").json()["status"] != "finished":
         assert time.monotonic() < end, "the campaign did not finish"
@@ -78,7 +82,27 @@ def test_campaign_page(served, page):
     assert "band-very_sensitive" in classes[1] and "band-robust" in classes[3]  # the paper
     assert page.locator(".boxplot[data-table='IV'] g.box").count() == 2
     assert page.locator(".boxplot[data-table='V'] g.box").count() == 2
-    assert "3 runs" not in page.locator("#campaign-progress").inner_text()
+    done = page.locator("#campaign-progress").inner_text()
+    assert "3 runs" not in done and "simulations" in done
+    # finished: no ETA at all (not "ETA 0.0 s")
+    assert "ETA" not in done and "left" not in done and "finishing" not in done, done
+    # while one runs, its ETA counts down between the server's updates (here: none come)
+    running = served.api.get(f"/campaigns/{cid}").json()
+    running.update(status="running", finished_at=None, progress={
+        **running["progress"], "units_done": 2, "fraction": 2 / running["progress"]["units_total"],
+        "eta_s": 100.0, "status": "running"})
+    page.route(f"{base}/api/v1/campaigns/{cid}", lambda r: r.fulfill(
+        status=200, content_type="application/json", body=json.dumps(running)))
+    page.route(f"{base}/api/v1/campaigns/{cid}/events", lambda r: r.fulfill(status=204))
+    page.goto(f"{base}/campaigns/{cid}")
+    page.wait_for_selector("#campaign-progress [data-role=eta]:text('left')")
+    first = page.inner_text("#campaign-progress [data-role=eta]")
+    time.sleep(2.5)
+    later = page.inner_text("#campaign-progress [data-role=eta]")
+    seconds = [float(re.search(r"([\d.]+) s left", t).group(1)) for t in (first, later)]
+    assert seconds[1] < seconds[0] - 1, (first, later)
+    page.unroute(f"{base}/api/v1/campaigns/{cid}")
+    page.unroute(f"{base}/api/v1/campaigns/{cid}/events")
     shot(page, "campaign")
     href = page.get_attribute("#campaign-report", "href")
     pdf = page.request.get(f"{base}{href}")

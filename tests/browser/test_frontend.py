@@ -17,7 +17,7 @@ import time
 
 import pytest
 from asammdf import MDF
-from browser_kit import ADMIN_PASSWORD, ConsoleWatch, shot, sign_in
+from browser_kit import ADMIN_PASSWORD, ConsoleWatch, confirm_dialog, shot, sign_in
 from pypdf import PdfReader
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
@@ -120,6 +120,7 @@ def test_the_technicians_day_and_the_managers_archive(served, page, watch, tmp_p
     # start it on the simulated rig and watch it live
     page.select_option("#run-rig", "sim-1")
     page.click("#start-run")
+    confirm_dialog(page, title="Start a run on sim-1?")
     page.wait_for_url(re.compile(r"/runs/\d+$"))
     run_id = int(page.url.rsplit("/", 1)[1])
     page.wait_for_selector("#live-torque-time canvas", timeout=30_000)
@@ -184,7 +185,7 @@ def test_the_technicians_day_and_the_managers_archive(served, page, watch, tmp_p
     page.goto(f"{base}/archive?job={run['job_id']}")
     page.wait_for_selector(f"#archive tr[data-run='{run_id}']")
     assert page.inner_text("#archive-count").startswith("1 run")
-    page.click("th[data-sort=id]")
+    page.click("th[data-sort=id] button")
     page.wait_for_url(re.compile(r"sort=-id"))
     page.select_option("[name=verdict]", verdict)
     page.click("#archive-apply")

@@ -16,7 +16,7 @@ import time
 from datetime import UTC, datetime, timedelta
 
 import pytest
-from browser_kit import ADMIN_PASSWORD, ConsoleWatch, shot, sign_in
+from browser_kit import ADMIN_PASSWORD, ConsoleWatch, confirm_dialog, shot, sign_in
 from pypdf import PdfReader
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(400)]
@@ -149,11 +149,13 @@ def test_test_types_checks_and_calibrations_in_the_browser(served_lockstep, page
     watch.expect(422, f"/api/v1/jobs/{small_job}/runs")
     page.select_option("#run-rig", "sim-1")
     page.click("#start-run")
+    confirm_dialog(page)
     page.wait_for_selector("#banner:not([hidden])")
     assert "undersized" in page.inner_text("#banner")
     page.check("#override-check")
     page.fill("#override-reason", "browser test waiver")
     page.click("#start-run")
+    confirm_dialog(page)
     page.wait_for_url(re.compile(r"/runs/\d+$"))
     small_run = int(page.url.rsplit("/", 1)[1])
     page.wait_for_selector("#run-overridden")
@@ -173,6 +175,13 @@ def test_test_types_checks_and_calibrations_in_the_browser(served_lockstep, page
     page.goto(f"{base}/runs/{runs[0]}")
     page.wait_for_selector("#step-plot canvas", timeout=30_000)
     assert len(page.query_selector_all("#step-table tbody tr")) == 4
+    # the overlay: each step as a fraction of its commanded change, steps that did not move
+    # left out and named, the axis saying so (issue 19)
+    caption = page.inner_text("#step-plot figcaption")
+    assert "as fractions of the commanded step" in caption, caption
+    moved = [s for s in done[0]["metrics"]["steps"]
+             if abs(s["realised_step_pct"]) >= 0.25 * abs(s["commanded_step_pct"])]
+    assert caption.startswith(f"{len(moved)} step response(s)") or "did not move" in caption
     assert "expired" in page.inner_text("#run-calibration")
     shot(page, "run-steps")
     page.goto(f"{base}/runs/{runs[1]}")

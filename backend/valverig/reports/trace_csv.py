@@ -2,13 +2,36 @@
 
 Numbers are written in the shortest form that reads back to the stored value (float64
 channels as Python's ``repr``, float32 channels at float32 precision); NaN as ``nan``.
+
+A channel that the rig never measured in this run (every sample NaN) is **omitted**, not
+written as a column of ``nan``: strategy B has no supply pressure of its own (the supply
+circuit is strategy A's), so its ``supply_pressure_bar`` column is left out of a strategy-B
+trace, and the header lists only channels with data (:func:`measured`). ``time_s`` is
+always written. A NaN among measured samples (one lost sample) stays ``nan`` in its row.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
+
+TIME = "time_s"
+
+
+def measured(channels: Sequence[str], blocks: Iterable[Mapping[str, np.ndarray]]) -> list[str]:
+    """``channels`` (in their order) without those that hold no number in any block; the
+    time always stays. Reads the blocks once, and stops as soon as every channel has a
+    number."""
+    missing = {c for c in channels if c != TIME}
+    for block in blocks:
+        if not missing:
+            break
+        for c in list(missing):
+            v = block.get(c)
+            if v is not None and len(v) and not np.isnan(np.asarray(v, dtype=np.float64)).all():
+                missing.discard(c)
+    return [c for c in channels if c not in missing]
 
 
 def header(channels: Sequence[str], units: Mapping[str, str]) -> str:

@@ -2,10 +2,10 @@
 // Tables IV and V in the paper's layout (our verdict beside the paper's, colour-coded), the
 // degradation distributions as box plots, the nominal traces, live progress (SSE) and the PDF.
 import { api, all } from "../api.js";
-import { h, append, fmtTime, fmtDuration, fmtNum, table, dl, badge } from "../dom.js";
+import { h, put, append, fmtTime, fmtDuration, fmtNum, table, dl, badge } from "../dom.js";
 import { navigate } from "../router.js";
 import { can, banner, field, input, select, showFieldErrors, clearFieldErrors } from "../ui.js";
-import { timePlot, COLOURS } from "../plots.js";
+import { timePlot, plotFigure, describeSeries, COLOURS } from "../plots.js";
 
 const LABEL = { flow_control: "A: flow controller", pressure_limitation: "B: pressure limitation" };
 const SHORT = { flow_control: "A", pressure_limitation: "B" };
@@ -21,11 +21,26 @@ function pct(v) { return v === null || v === undefined ? "–" : `${v >= 0 ? "+"
 
 const RELOAD_MS = 5000;
 
+const ACTIVE = new Set(["queued", "running"]);
+
+// the progress of a campaign in simulations (each unit is one simulated run of the model,
+// not a run on a rig); the ETA counts down between the server's updates and is gone once the
+// campaign is over
 function progressBar(p) {
-  return h("div", { class: "progress", id: "campaign-progress" },
-    h("div", { class: "progress-bar", style: `width:${(100 * (p.fraction || 0)).toFixed(1)}%` }),
-    h("span", { class: "progress-text" }, `${p.units_done} / ${p.units_total} runs`,
-      p.eta_s !== null && p.eta_s !== undefined ? ` · ETA ${fmtDuration(p.eta_s)}` : ""));
+  const active = ACTIVE.has(p.status ?? "running");
+  const eta = h("span", { class: "eta", dataset: { role: "eta" } });
+  const el = h("div", { class: "progress", id: "campaign-progress", role: "progressbar", "aria-label": "simulations done",
+    "aria-valuemin": "0", "aria-valuemax": String(p.units_total), "aria-valuenow": String(p.units_done) },
+  h("div", { class: "progress-bar", style: `width:${(100 * (p.fraction || 0)).toFixed(1)}%` }),
+  h("span", { class: "progress-text" }, `${p.units_done} / ${p.units_total} simulations`, eta));
+  const at = performance.now();
+  el.tick = () => {
+    if (!active || p.eta_s === null || p.eta_s === undefined) { eta.textContent = ""; return; }
+    const left = p.eta_s - (performance.now() - at) / 1000;
+    eta.textContent = left > 0.5 ? ` · about ${fmtDuration(left)} left` : " · finishing…";
+  };
+  el.tick();
+  return el;
 }
 
 export async function campaignsPage(ctx) {
@@ -33,12 +48,15 @@ export async function campaignsPage(ctx) {
   if (!ctx.alive()) return;
   const rows = page.items.map((c) => h("tr", {},
     h("td", {}, h("a", { href: `/campaigns/${c.id}` }, c.name)), h("td", {}, badge(c.status, c.status)),
-    h("td", {}, `${c.progress.units_done} / ${c.progress.units_total}`), h("td", {}, c.strategies.map((s) => SHORT[s]).join(", ")),
+    h("td", { class: "num" }, `${c.progress.units_done} / ${c.progress.units_total}`), h("td", {}, c.strategies.map((s) => SHORT[s]).join(", ")),
     h("td", {}, String(c.samples_per_row)), h("td", {}, fmtTime(c.created_at))));
-  ctx.main.append(h("h1", {}, "Robustness campaigns"),
-    h("p", { class: "muted" }, "The paper's Monte Carlo study (Tables IV and V) for a profile and a device, run by the compute workers."),
+  put(ctx.main, h("h1", {}, "Robustness campaigns"),
+    h("p", { class: "muted" }, "The paper's Monte Carlo study (Tables IV and V) for a profile and a device, run by the compute workers as simulations of the model (no rig is used)."),
     can("technician") ? newForm(profiles, devices) : null,
-    table(["name", "status", "runs", "strategies", "samples / row", "created"], rows, { id: "campaigns" }));
+    page.items.length
+      ? table(["name", "status", "simulations", "strategies", "samples / row", "created"], rows, { id: "campaigns" })
+      : h("div", { class: "card empty", id: "campaigns-empty" }, h("p", {}, "No campaign yet."),
+        h("p", {}, can("technician") ? "Start one with the form above, or with “Check robustness first” on a job." : "A technician starts campaigns from a job or from this page.")));
 }
 
 function newForm(profiles, devices) {
@@ -47,7 +65,7 @@ function newForm(profiles, devices) {
     field("Name", input("name", "", { placeholder: "robustness of …" })),
     field("Profile", select("profile", profileOpts, "paper-nominal")),
     field("Device (its simulation parameters)", select("device_id", [["", "default actuator, sized to the profile"], ...devices.map((d) => [d.id, `${d.serial} (${d.model})`])], "")),
-    field("Samples per row and strategy", input("samples_per_row", "20", { type: "number", min: 0, max: 10000 })),
+    field("Samples per row and strategy", input("samples_per_row", "20", { type: "number", min: 0, max: 10000 }), "simulations per table row"),
     field("Seed", input("seed", "1", { type: "number", min: 0 })),
     field("Strategies", h("span", {}, ...["flow_control", "pressure_limitation"].map((s) => h("label", { class: "inline" },
       h("input", { type: "checkbox", name: "strategies", value: s, checked: true }), ` ${LABEL[s]} `)))),
@@ -128,8 +146,10 @@ function nominalPlots(c) {
   const wrap = h("div", { class: "grid", id: "nominal-traces" });
   for (const s of names) {
     const tr = traces[s];
-    const el = h("div", { class: "plot", dataset: { strategy: s } });
-    wrap.append(h("div", {}, h("h3", {}, `Nominal run, ${LABEL[s] || s}`), el));
+    const f = plotFigure(`Nominal run, ${LABEL[s] || s}`, `nominal-${s}`, { caption: `The nominal simulated run of strategy ${SHORT[s] || s}: ${describeSeries([["Mref", tr.torque_ref_nm, "N·m"], ["measured M", tr.torque_nm, "N·m"]])}.` });
+    f.fig.dataset.strategy = s;
+    const el = f.el;
+    wrap.append(f.fig);
     requestAnimationFrame(() => timePlot(el, { series: [{ label: "Mref [N·m]", stroke: COLOURS.ref, width: 1.6 }, { label: "measured M [N·m]", stroke: COLOURS.meas }],
       yLabel: "torque [N·m]", height: 220, data: [tr.time_s, tr.torque_ref_nm, tr.torque_nm] }));
   }
@@ -141,7 +161,7 @@ export async function campaignPage(ctx) {
   let c = await api(`/campaigns/${id}`);
   if (!ctx.alive()) return;
   const host = h("div", {});
-  ctx.main.append(host);
+  put(ctx.main, host);
   const draw = () => {
     host.replaceChildren();
     const nom = c.results.nominal || {};
@@ -149,7 +169,7 @@ export async function campaignPage(ctx) {
     const cancel = can("technician") && (c.status === "queued" || c.status === "running")
       ? h("button", { class: "secondary", id: "campaign-cancel", onclick: doCancel }, "Cancel campaign") : null;
     append(host, [h("h1", {}, `Campaign: ${c.name}`),
-      h("div", { class: "card actions" }, badge(c.status, c.status), progressBar(c.progress), cancel,
+      h("div", { class: "card actions" }, badge(c.status, c.status), progressBar({ ...c.progress, status: c.status }), cancel,
         h("a", { class: "button secondary", href: `/api/v1/campaigns/${c.id}/report.pdf`, id: "campaign-report", target: "_blank" }, "PDF report")),
       c.error ? h("p", { class: "error" }, c.error) : null,
       h("div", { class: "card" }, dl([
@@ -166,6 +186,8 @@ export async function campaignPage(ctx) {
       h("p", { class: "muted" }, "Verdict bands (physics.md sec. 8.6): worst of the paired extremes against the nominal e_rms — robust < 25 % (or < 0.25 % of max torque), less sensitive 25-50 %, sensitive 50-200 %, very sensitive > 200 % or unstable.")]);
   };
   draw();
+  const ticker = setInterval(() => { const bar = host.querySelector("#campaign-progress"); if (bar && bar.tick) bar.tick(); }, 1000);
+  ctx.onCleanup(() => clearInterval(ticker));
   if (c.status === "queued" || c.status === "running") {
     const es = new EventSource(`/api/v1/campaigns/${id}/events`);
     let busy = false, again = false;
@@ -189,7 +211,7 @@ export async function campaignPage(ctx) {
       const p = JSON.parse(ev.data);
       const done = p.status !== "queued" && p.status !== "running";
       const bar = host.querySelector("#campaign-progress");
-      if (bar) bar.replaceWith(progressBar(p));
+      if (bar) bar.replaceWith(progressBar({ ...p, status: p.status }));
       c.progress = { ...c.progress, ...p };
       if (done) { es.close(); clearTimeout(timer); timer = null; refresh(); } else later();
     });

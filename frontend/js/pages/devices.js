@@ -1,14 +1,27 @@
 // Devices under test: list, create, edit (every field of the API, simulation parameters as JSON).
 import { api, all, qs } from "../api.js";
-import { h, fmtNum, table } from "../dom.js";
+import { h, put, fmtNum, table } from "../dom.js";
 import { navigate } from "../router.js";
-import { can, banner, field, input, textarea, showFieldErrors, clearFieldErrors, parseJsonField } from "../ui.js";
+import { can, banner, field, input, textarea, showFieldErrors, clearFieldErrors, parseJsonFields } from "../ui.js";
+
+// how the service compares serials (db/devices.serial_key): case and Unicode compatibility
+// forms ignored, so "abc-1" and "ABC-1" are one serial
+const serialKey = (s) => s.trim().normalize("NFKC").toLowerCase().normalize("NFKC");
+
+// the device other than `self` that already has this serial, if any
+async function serialTaken(serial, self) {
+  if (!serial.trim()) return null;
+  try {
+    const key = serialKey(serial);
+    return (await all("/devices", { include_retired: true })).find((d) => d.id !== self && serialKey(d.serial) === key) || null;
+  } catch { return null; }
+}
 
 export async function devicesPage(ctx) {
   const retired = ctx.query.get("retired") === "1";
   const items = await all("/devices", { include_retired: retired });
   if (!ctx.alive()) return;
-  ctx.main.append(h("h1", {}, "Devices"),
+  put(ctx.main, h("h1", {}, "Devices"),
     h("div", { class: "actions" }, can("technician") ? h("a", { class: "button", href: "/devices/new", id: "new-device" }, "New device") : null,
       h("a", { href: `/devices${qs({ retired: retired ? "" : "1" })}` }, retired ? "hide retired" : "show retired")),
     table(["serial", "model", "manufacturer", "actuator", "rated [N·m]", "max allowable [N·m]", "supply [bar]", "simulated"], items.map((d) => h("tr", {},
@@ -39,20 +52,31 @@ export async function deviceFormPage(ctx) {
       h("a", { href: "/devices" }, "Cancel")) : null);
   form.addEventListener("submit", async (e) => {
     e.preventDefault(); clearFieldErrors(form);
+    const body = {};
+    for (const n of ["serial", "model", "manufacturer", "actuator_type", "description"]) body[n] = form[n].value;
+    for (const n of NUMBERS) body[n] = form[n].value === "" ? null : Number(form[n].value);
+    const { values, errors } = parseJsonFields(form, ["simulation"], { optional: ["simulation"] });
+    body.simulation = values.simulation ?? null;
+    // every problem at once: the service checks a duplicate serial only once the rest is
+    // valid, so the page asks too, beside the request
+    const taken = await serialTaken(body.serial, dev?.id);
+    const extra = { ...errors };
+    if (taken) extra.serial = [`device ${taken.id} already has the serial “${taken.serial}” (serials are compared ignoring case)`];
+    if (errors.simulation) { showFieldErrors(form, null, { extra }); return; }
     try {
-      const body = {};
-      for (const n of ["serial", "model", "manufacturer", "actuator_type", "description"]) body[n] = form[n].value;
-      for (const n of NUMBERS) body[n] = form[n].value === "" ? null : Number(form[n].value);
-      body.simulation = parseJsonField(form, "simulation", { optional: true });
       const d = dev ? await api(`/devices/${dev.id}`, { method: "PUT", body, headers: { "If-Match": `"${dev.revision}"` } })
         : await api("/devices", { method: "POST", body });
       navigate(`/devices/${d.id}`);
       banner(`Device ${d.serial} saved.`, "info");
-    } catch (err) { if (err.status === 422) showFieldErrors(form, err); else banner(err.message); }
+    } catch (err) {
+      if (err.status === 422 || (err.status === 409 && err.detail.some((x) => x.type === "duplicate"))) {
+        showFieldErrors(form, err, { extra: err.status === 409 ? {} : extra });
+      } else banner(err.message);
+    }
   });
   async function retire() {
     try { await api(`/devices/${dev.id}/retire`, { method: "POST", body: { retired: !dev.retired } }); navigate(location.pathname, { replace: true }); } catch (err) { banner(err.message); }
   }
-  ctx.main.append(h("h1", {}, dev ? `Device ${dev.serial}` : "New device"), form,
+  put(ctx.main, h("h1", {}, dev ? `Device ${dev.serial}` : "New device"), form,
     dev ? h("p", {}, h("a", { href: `/archive${qs({ device: dev.id })}` }, "Runs of this device")) : null);
 }

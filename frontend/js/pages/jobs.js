@@ -1,9 +1,10 @@
 // Test jobs: list, view (start a run on a chosen rig), create, edit with every field of the API.
 import { api, all, qs } from "../api.js";
-import { h, clear, fmtDuration, table, dl } from "../dom.js";
+import { h, put, clear, fmtDuration, table, dl } from "../dom.js";
 import { navigate } from "../router.js";
-import { can, banner, field, input, textarea, select, showFieldErrors, clearFieldErrors, parseJsonField } from "../ui.js";
+import { can, banner, field, input, textarea, select, showFieldErrors, clearFieldErrors, parseJsonFields, confirmDialog, loading, namedIn } from "../ui.js";
 import { templateButtons, sequencePreview, checksCard } from "../quality.js";
+import { whereIn } from "../errors.js";
 
 const STRATEGIES = [["pressure_limitation", "B: pressure limitation"], ["flow_control", "A: flow control"]];
 const DEFAULT_SEQUENCE = [{ type: "stroke" }];
@@ -15,7 +16,7 @@ export async function jobsPage(ctx) {
   if (!ctx.alive()) return;
   const pn = Object.fromEntries(profiles.map((p) => [p.id, `${p.name} v${p.version}`]));
   const dn = Object.fromEntries(devices.map((d) => [d.id, d.serial]));
-  ctx.main.append(h("h1", {}, "Jobs"),
+  put(ctx.main, h("h1", {}, "Jobs"),
     h("div", { class: "actions" }, can("technician") ? h("a", { class: "button", href: "/jobs/new", id: "new-job" }, "New job") : null,
       h("a", { href: `/jobs${qs({ retired: retired ? "" : "1" })}` }, retired ? "hide retired" : "show retired")),
     table(["name", "profile", "device", "strategy", "duration", "criteria"], jobs.map((j) => h("tr", {},
@@ -36,19 +37,26 @@ export async function jobPage(ctx) {
     h("label", {}, h("input", { type: "checkbox", id: "override-check" }), " override the refusing check(s): run anyway"),
     h("input", { id: "override-reason", placeholder: "reason (audited)", style: "min-width:20em" }));
   let refused = [];
+  let checking = 0;
   async function loadChecks() {
-    clear(checksEl);
+    const mine = ++checking;
+    // the checks take seconds on a busy machine (the stability check's linear model)
+    const wait = loading(`Checking the job on ${rigSel.value}: reach, sizing, stability…`, { id: "checks-loading" });
+    clear(checksEl).append(wait);
+    checksEl.setAttribute("aria-busy", "true");
     try {
       const { checks, el } = await checksCard(job.id, rigSel.value);
-      if (!ctx.alive()) return;
+      if (!ctx.alive() || mine !== checking) return;
+      wait.stop();
       checksEl.append(el);
       refused = checks.refused;
       override.hidden = !refused.length;
       override.querySelector("#override-why").textContent = refused.length ? `Queueing is refused by the ${refused.join(" and ")} check: a technician may override it with a reason.` : "";
-    } catch (err) { checksEl.append(h("p", { class: "error" }, err.message)); }
+    } catch (err) { if (mine === checking) { wait.stop(); checksEl.append(h("p", { class: "error" }, err.message)); } }
+    finally { if (mine === checking) checksEl.removeAttribute("aria-busy"); }
   }
   rigSel.addEventListener("change", loadChecks);
-  ctx.main.append(h("h1", {}, `Job: ${job.name}`), h("p", {}, job.description),
+  put(ctx.main, h("h1", {}, `Job: ${job.name}`), job.description ? h("p", {}, job.description) : null,
     can("technician") ? h("div", { class: "card actions", id: "start-card" }, h("label", { for: "run-rig" }, "Rig"), rigSel, start,
       robust, h("a", { class: "button secondary", href: `/jobs/${job.id}/edit`, id: "edit-job" }, "Edit"),
       h("button", { class: "secondary", onclick: retire }, job.retired ? "Restore" : "Retire")) : null,
@@ -66,6 +74,14 @@ export async function jobPage(ctx) {
 
   async function startRun() {
     start.disabled = true;
+    const rig = rigs.find((r) => r.name === rigSel.value);
+    const sure = await confirmDialog({ title: `Start a run on ${rigSel.value}?`, confirm: "Start the run", cancel: "Back",
+      body: [h("p", {}, h("strong", {}, "The hydraulics will be pressurised and the valve will move."),
+        " Make sure the guard door is closed and nobody is at the rig."),
+      dl([["job", job.name], ["profile", profile ? `${profile.name} v${profile.version}` : String(job.profile_id)],
+        ["device", device ? `${device.serial} (${device.model})` : String(job.device_id)], ["rig", `${rigSel.value}${rig ? ` (${rig.status}${rig.simulated ? ", simulated" : ""})` : ""}`],
+        ["duration", fmtDuration(job.sequence_duration_s)]])] });
+    if (!sure) { start.disabled = false; return; }
     try {
       const body = { rig: rigSel.value };
       if (refused.length && override.querySelector("#override-check").checked) {
@@ -90,7 +106,7 @@ export async function jobPage(ctx) {
 }
 
 export async function jobFormPage(ctx) {
-  if (!can("technician")) { ctx.main.append(h("p", {}, "Your role cannot create or edit jobs.")); return; }
+  if (!can("technician")) { put(ctx.main, h("p", {}, "Your role cannot create or edit jobs.")); return; }
   const [job, profiles, devices] = await Promise.all([ctx.params[0] ? api(`/jobs/${ctx.params[0]}`) : null, all("/profiles", { latest: true }), all("/devices")]);
   if (!ctx.alive()) return;
   const pid = job?.profile_id ?? (Number(ctx.query.get("profile")) || profiles[0]?.id);
@@ -115,13 +131,76 @@ export async function jobFormPage(ctx) {
   refresh();
   form.addEventListener("submit", async (e) => {
     e.preventDefault(); clearFieldErrors(form);
+    // every problem at once: all the JSON fields that do not parse (nothing is sent then),
+    // else everything the API refuses, each at its field with the line of the JSON
+    const { values, errors } = parseJsonFields(form, ["sequence", "criteria", "controller_overrides"]);
+    const body = { name: form.name.value, description: form.description.value, profile_id: Number(form.profile_id.value), device_id: Number(form.device_id.value),
+      strategy: form.strategy.value, safety_factor: Number(form.safety_factor.value) };
+    for (const [k, v] of Object.entries(values)) body[k] = v;
+    const locate = (f, rest, d) => jsonLocate(form, f, rest, d);
+    if (Object.keys(errors).length) { showFieldErrors(form, null, { extra: errors }); return; }
     try {
-      const body = { name: form.name.value, description: form.description.value, profile_id: Number(form.profile_id.value), device_id: Number(form.device_id.value),
-        strategy: form.strategy.value, sequence: parseJsonField(form, "sequence"), criteria: parseJsonField(form, "criteria"), controller_overrides: parseJsonField(form, "controller_overrides"),
-        safety_factor: Number(form.safety_factor.value) };
       const j = job ? await api(`/jobs/${job.id}`, { method: "PUT", body, headers: { "If-Match": `"${job.revision}"` } }) : await api("/jobs", { method: "POST", body });
       navigate(`/jobs/${j.id}`);
-    } catch (err) { if (err.status === 422) showFieldErrors(form, err); else banner(err.message); }
+    } catch (err) { if (err.status === 422 || err.status === 409) showFieldErrors(form, err, { locate }); else banner(err.message); }
   });
-  ctx.main.append(h("h1", {}, job ? `Edit job ${job.name}` : "New job"), form);
+  put(ctx.main, h("h1", {}, job ? `Edit job ${job.name}` : "New job"), form);
+}
+
+// where a detail points inside a JSON field, with the line of the JSON text it is on:
+// "line 3, step 1 (ramp), target_deg"
+function jsonLocate(form, field, rest, d) {
+  const el = form.querySelector(`[name="${field}"]`);
+  if (!el || el.tagName !== "TEXTAREA" || !rest.length) return null;
+  const line = jsonLine(el.value, rest.filter((x, i) => !(typeof x === "string" && typeof rest[i - 1] === "number" && STEP_TYPES.has(x))));
+  const at = whereIn(namedIn(rest, d));
+  return line ? `line ${line}${at ? `, ${at}` : ""}` : at;
+}
+
+const STEP_TYPES = new Set(["hold", "ramp", "stroke", "cycles", "step", "step_series", "ramp_loop"]);
+
+// the 1-based line of the JSON text where the value at path (keys and indices) starts, or of
+// the innermost part of the path that exists (a missing key: its object)
+export function jsonLine(text, path) {
+  let i = 0; let line = 1;
+  const ws = () => { while (i < text.length && /\s/.test(text[i])) { if (text[i] === "\n") line++; i++; } };
+  const str = () => { i++; let out = ""; while (i < text.length && text[i] !== '"') { if (text[i] === "\\") { out += text[i + 1]; i += 2; } else out += text[i++]; } i++; return out; };
+  const skip = () => {
+    ws();
+    const c = text[i];
+    if (c === '"') { str(); return; }
+    if (c === "{" || c === "[") {
+      const close = c === "{" ? "}" : "]"; i++; ws();
+      while (i < text.length && text[i] !== close) {
+        if (c === "{") { ws(); str(); ws(); i++; }
+        skip(); ws(); if (text[i] === ",") i++; ws();
+      }
+      i++; return;
+    }
+    while (i < text.length && !/[,\]}\s]/.test(text[i])) i++;
+  };
+  let found = null;
+  const walk = (depth) => {
+    ws();
+    found = line;
+    if (depth === path.length) return;
+    const want = path[depth];
+    const c = text[i];
+    if (c === "{" && typeof want === "string") {
+      i++; ws();
+      while (i < text.length && text[i] !== "}") {
+        ws(); const key = str(); ws(); i++; ws();
+        if (key === want) { walk(depth + 1); return; }
+        skip(); ws(); if (text[i] === ",") i++; ws();
+      }
+    } else if (c === "[" && typeof want === "number") {
+      i++; let k = 0; ws();
+      while (i < text.length && text[i] !== "]") {
+        if (k === want) { walk(depth + 1); return; }
+        skip(); ws(); if (text[i] === ",") i++; ws(); k++;
+      }
+    }
+  };
+  try { walk(0); } catch { return found; }
+  return found;
 }

@@ -1,7 +1,8 @@
 // Profiles: the list, and one profile's curves with its six torque points.
 import { api, all, qs } from "../api.js";
-import { h, fmtNum, fmtTime, table } from "../dom.js";
+import { h, put, fmtNum, fmtTime, table } from "../dom.js";
 import { profilePlot } from "../profile_plot.js";
+import { describeSeries } from "../plots.js";
 import { navigate } from "../router.js";
 import { can, banner } from "../ui.js";
 
@@ -12,7 +13,7 @@ export async function profilesPage(ctx) {
   const retired = ctx.query.get("retired") === "1";
   const items = await all("/profiles", { latest: !showAll, include_retired: retired });
   if (!ctx.alive()) return;
-  ctx.main.append(h("h1", {}, "Profiles"),
+  put(ctx.main, h("h1", {}, "Profiles"),
     h("div", { class: "actions" },
       can("technician") ? [h("a", { class: "button", href: "/profiles/new", id: "new-profile" }, "New profile"),
         h("a", { class: "button secondary", href: "/profiles/import", id: "import-profile" }, "Import CSV")] : null,
@@ -27,16 +28,19 @@ export async function profilesPage(ctx) {
 export async function profilePage(ctx) {
   const p = await api(`/profiles/${ctx.params[0]}`);
   if (!ctx.alive()) return;
-  const plotEl = h("div", { id: "profile-plot" });
-  ctx.main.append(h("h1", {}, `${p.name} `, h("span", { class: "muted" }, `version ${p.version}${p.latest ? " (latest)" : ""}${p.retired ? ", retired" : ""}`)),
+  const plotEl = h("div", { id: "profile-plot", "aria-hidden": "true" });
+  put(ctx.main, h("h1", {}, `${p.name} `, h("span", { class: "muted" }, `version ${p.version}${p.latest ? " (latest)" : ""}${p.retired ? ", retired" : ""}`)),
     h("p", {}, p.description),
     h("div", { class: "actions" },
       can("technician") ? [h("a", { class: "button", href: `/profiles/${p.id}/edit`, id: "edit-profile" }, "Edit (new version)"),
         h("button", { class: "secondary", id: "retire-profile", onclick: retire }, p.retired ? "Restore" : "Retire")] : null,
       h("a", { class: "button secondary", href: `/api/v1/profiles/${p.id}/csv`, download: "" }, "Download CSV"),
       h("a", { href: `/archive${qs({ profile: p.id })}` }, "Runs of this version")),
-    h("div", { class: "plot" }, h("h3", {}, "Opening and closing torque, with the six torque points"), plotEl),
-    table(SIX, [h("tr", {}, SIX.map((k) => h("td", { class: "num" }, fmtNum(p.six_points_nm[k]))))], { id: "six-points" }),
+    h("figure", { class: "plot", "aria-labelledby": "profile-plot-title", "aria-describedby": "profile-plot-caption" },
+      h("h2", { id: "profile-plot-title", class: "plot-title" }, "Opening and closing torque, with the six torque points"), plotEl,
+      h("figcaption", { class: "plot-summary", id: "profile-plot-caption" },
+        `${describeSeries([["opening torque", p.opening.torque_nm, "N·m"], ["closing torque", p.closing.torque_nm, "N·m"]])} over ${fmtNum(p.run_deg)} deg; the six torque points are in the table below.`)),
+    table(SIX.map((k) => h("th", { scope: "col", class: "num" }, k)), [h("tr", {}, SIX.map((k) => h("td", { class: "num" }, fmtNum(p.six_points_nm[k]))))], { id: "six-points" }),
     h("p", { class: "muted" }, `${p.n_points_opening} opening and ${p.n_points_closing} closing points · run ${p.run_deg} deg · valve ${p.valve_type} · ${p.source}`));
   const u = profilePlot(plotEl, p.opening, p.closing, p.six_points_nm);
   ctx.onCleanup(() => u.destroy());

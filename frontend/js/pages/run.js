@@ -1,12 +1,16 @@
-// One run: live while it runs; afterwards overlay plots (drag to zoom re-queries the trace at
-// full resolution for the window), metrics, criteria, identity, downloads, the snapshot.
+// One run: live while it runs (with the rig's interlocks); afterwards overlay plots (drag to
+// zoom re-queries the trace at full resolution for the window), each with a caption in words,
+// metrics, criteria, identity, downloads, the snapshot. An abort reason is said in plain words
+// with what to do next, the technical reason beside it.
 import { api, qs } from "../api.js";
-import { h, clear, badge, fmtNum, fmtTime, fmtDuration, dl, table } from "../dom.js";
-import { timePlot, xyPlot, COLOURS } from "../plots.js";
+import { h, put, clear, badge, fmtNum, fmtTime, fmtUnix, fmtDuration, dl, table } from "../dom.js";
+import { timePlot, xyPlot, plotFigure, describeSeries, COLOURS } from "../plots.js";
 import { liveRun } from "../live.js";
 import { navigate } from "../router.js";
 import { banner } from "../ui.js";
 import { testTypePlots } from "../quality.js";
+import { abortReason } from "../errors.js";
+import { interlockPanel, followRig } from "../interlocks.js";
 
 const TERMINAL = new Set(["finished", "aborted", "cancelled"]);
 const MAX_POINTS = 4000;
@@ -19,40 +23,48 @@ export async function runPage(ctx) {
   if (!ctx.alive()) return;
   const snap = run.snapshot || {};
   const statusBadge = h("span", { id: "run-status" }, badge(run.status));
-  ctx.main.append(h("h1", {}, `Run ${run.id} `, statusBadge, " ",
+  put(ctx.main, h("h1", {}, `Run ${run.id} `, statusBadge, " ",
     run.verdict ? h("span", { class: `verdict ${run.verdict}`, id: "run-verdict" }, run.verdict.toUpperCase()) : null));
-  ctx.main.append(identity(run, snap));
+  const ident = identity(run, snap);
+  put(ctx.main, ident);
   if (!TERMINAL.has(run.status)) {
+    const panel = interlockPanel(null, { id: "run-interlocks" });
     const live = h("div", { id: "live" });
-    ctx.main.append(live);
+    put(ctx.main, h("div", { class: "card" }, panel), live);
+    ctx.onCleanup(followRig(run.rig, panel));
     ctx.onCleanup(liveRun(live, run, {
-      onStatus: (s) => clear(statusBadge).append(badge(s.status)),
+      onStatus: (s) => {
+        clear(statusBadge).append(badge(s.status));
+        // filled while it runs: the times the worker records as they happen
+        ident.querySelector("#run-started").textContent = fmtTime(s.started_at);
+        ident.querySelector("#run-ended").textContent = fmtTime(s.finished_at);
+      },
       onEnd: () => { if (ctx.alive()) navigate(location.pathname, { replace: true }); },
     }));
     return;
   }
-  if (run.abort_reason) ctx.main.append(h("div", { class: "card error", id: "abort-reason" }, h("strong", {}, "Abort reason: "), run.abort_reason));
+  if (run.abort_reason) put(ctx.main, abortCard(run));
   const downloads = h("div", { class: "actions", id: "downloads" },
     h("a", { class: "button secondary", href: `/api/v1/runs/${id}/trace.csv`, download: "", id: "dl-csv" }, "Trace CSV"),
     h("a", { class: "button secondary", href: `/api/v1/runs/${id}/trace.mf4`, download: "", id: "dl-mf4" }, "MDF4"),
     h("a", { class: "button secondary", href: `/api/v1/runs/${id}/can.blf`, download: "", id: "dl-blf" }, "CAN log (BLF)"),
     h("a", { class: "button secondary", href: `/api/v1/runs/${id}/report.pdf`, download: "", id: "dl-pdf" }, "PDF report"));
   const hashes = h("div", { class: "muted", id: "artifact-hashes" });
-  ctx.main.append(h("h2", {}, "Downloads"), downloads, hashes);
+  put(ctx.main, h("h2", {}, "Downloads"), downloads, hashes);
   loadHashes(id, hashes);
   downloads.querySelector("#dl-pdf").addEventListener("click", () => setTimeout(() => loadHashes(id, hashes), 3000));
   const plotsEl = h("div", { class: "plots", id: "run-plots" });
   const reset = h("button", { class: "secondary", id: "zoom-reset", disabled: true }, "Reset zoom");
-  ctx.main.append(h("h2", {}, "Measured against reference"),
+  put(ctx.main, h("h2", {}, "Measured against reference"),
     h("div", { class: "actions" }, h("span", { class: "muted" }, "Drag across a time plot to zoom: the window is fetched again at full resolution."), reset),
     plotsEl);
-  ctx.main.append(results(run), h("h2", {}, "Loop timing"), loopTiming(run.loop_timing),
+  put(ctx.main, results(run), h("h2", {}, "Loop timing"), loopTiming(run.loop_timing),
     h("h2", {}, "Snapshot it ran with"),
     h("details", { id: "snapshot" }, h("summary", {}, "profile, device, sequence, criteria, controller, rig"), h("pre", {}, JSON.stringify(snap, null, 2))));
-  const plots = await tracePlots(ctx, id, plotsEl, reset);
+  const plots = await tracePlots(ctx, id, plotsEl, reset, run);
   ctx.onCleanup(() => plots.forEach((u) => u.destroy()));
   const tt = h("div", { id: "test-type-results" });
-  ctx.main.append(tt);
+  put(ctx.main, tt);
   try {
     const extra = await testTypePlots(id, { ...(run.metrics || {}), _span_deg: (snap.profile || {}).run_deg }, tt);
     if (!ctx.alive()) { extra.forEach((u) => u.destroy()); return; }
@@ -60,14 +72,25 @@ export async function runPage(ctx) {
   } catch (err) { tt.append(h("p", { class: "error" }, err.message)); }
 }
 
+export function abortCard(run) {
+  const a = abortReason(run.abort_reason);
+  const cancelled = run.status === "cancelled";
+  return h("div", { class: `card ${cancelled ? "" : "error"}`, id: "abort-reason", role: "note" },
+    h("p", {}, h("strong", {}, cancelled ? "Cancelled: " : "Aborted: "), h("span", { id: "abort-plain" }, a.plain)),
+    a.next ? h("p", { id: "abort-next" }, h("strong", {}, "What to do: "), a.next) : null,
+    a.plain !== a.technical ? h("p", { class: "muted" }, "Technical reason: ", h("code", { id: "abort-technical" }, a.technical)) : null,
+    h("p", { class: "muted" }, "The rig was put in its safe state first (relief open, valves in their float centre)."));
+}
+
 function identity(run, snap) {
   const dev = snap.device || {}; const prof = snap.profile || {}; const job = snap.job || {};
   return h("div", { class: "card", id: "run-identity" }, dl([
-    ["device", h("span", {}, h("a", { href: `/devices/${run.device_id}` }, dev.serial || `device ${run.device_id}`), ` (${dev.model || ""})`)],
+    ["device", h("span", {}, h("a", { href: `/devices/${run.device_id}` }, dev.serial || `device ${run.device_id}`), dev.model ? ` (${dev.model})` : "")],
     ["profile", h("a", { href: `/profiles/${run.profile_id}` }, `${prof.name || "profile"} v${prof.version ?? "?"}`)],
     ["job", h("a", { href: `/jobs/${run.job_id}` }, job.name || `job ${run.job_id}`)],
     ["rig", run.rig], ["strategy", run.strategy], ["operator", run.operator || "–"],
-    ["queued", fmtTime(run.queued_at)], ["started", fmtTime(run.started_at)], ["ended", fmtTime(run.finished_at)],
+    ["queued", fmtTime(run.queued_at)], ["started", h("span", { id: "run-started" }, fmtTime(run.started_at))],
+    ["ended", h("span", { id: "run-ended" }, fmtTime(run.finished_at))],
     ["expected duration", fmtDuration(run.expected_duration_s)],
     ["software", `valverig ${run.software_version}${snap.dbc_version ? `, DBC ${snap.dbc_version}` : ""}`],
     ["calibration", h("span", { id: "run-calibration", class: run.calibration_expired ? "error" : "" }, run.calibration_state
@@ -79,30 +102,39 @@ function identity(run, snap) {
 async function loadHashes(id, el) {
   try {
     const arts = await api(`/runs/${id}/artifacts`);
-    clear(el).append(...arts.map((a) => h("div", {}, `${a.kind}: ${a.size_bytes} bytes, SHA-256 `, h("code", { dataset: { kind: a.kind } }, a.sha256 || "–"))));
+    clear(el).append(...arts.map((a) => h("div", { class: "hash" }, `${a.kind}: ${a.size_bytes} bytes, SHA-256 `, h("code", { dataset: { kind: a.kind } }, a.sha256 || "–"))));
   } catch (err) { clear(el).append(err.message); }
 }
 
 function results(run) {
   const m = run.metrics || {};
-  const metrics = Object.keys(m).length
-    ? table(["metric", "value"], Object.entries(m).filter(([, v]) => v !== null && !(Array.isArray(v) && !v.length) && !(typeof v === "object" && !Array.isArray(v)) && !(Array.isArray(v) && v.some((x) => x && typeof x === "object"))).map(([k, v]) => h("tr", {}, h("td", {}, k), h("td", { class: "num" }, Array.isArray(v) ? v.map((x) => fmtNum(x)).join(", ") : fmtNum(v)))), { id: "metrics" })
+  const judged = run.status === "finished";
+  const rows = Object.entries(m).filter(([, v]) => v !== null && !(Array.isArray(v) && !v.length) && !(typeof v === "object" && !Array.isArray(v)) && !(Array.isArray(v) && v.some((x) => x && typeof x === "object")));
+  const metrics = rows.length
+    ? table(["metric", "value"], rows.map(([k, v]) => h("tr", {}, h("td", {}, k), h("td", { class: "num" }, Array.isArray(v) ? v.map((x) => fmtNum(x)).join(", ") : fmtNum(v)))), { id: "metrics" })
     : h("p", { class: "muted" }, "No metrics (the run did not finish).");
   const cr = run.criteria_results || [];
   const limit = (l) => (l && typeof l === "object" ? Object.entries(l).filter(([, v]) => v !== null).map(([k, v]) => `${k} ${v}`).join(", ") : String(l ?? ""));
   const criteria = cr.length
     ? table(["criterion", "limit", "value", "outcome"], cr.map((c) => h("tr", { class: `outcome-${c.outcome}` },
       h("td", {}, c.description || c.name), h("td", {}, limit(c.limit)), h("td", { class: "num" }, fmtNum(c.value)), h("td", {}, badge(c.outcome)))), { id: "criteria" })
-    : h("p", { class: "muted" }, "No criteria results.");
-  return h("div", {}, h("h2", {}, "Metrics"), metrics, h("h2", {}, "Criteria"), criteria);
+    : h("p", { class: "muted" }, judged ? "No criteria results (the job has no criteria)." : "Not judged: the run did not finish.");
+  return h("div", {}, h("h2", {}, judged ? "Metrics" : "Metrics (partial: the run did not finish, so they are not judged)"), metrics,
+    h("h2", {}, "Criteria"), criteria);
 }
 
 function loopTiming(lt) {
   if (!lt) return h("p", { class: "muted", id: "loop-timing" }, "No loop-timing statistics (recorded by real-time runs only).");
-  return table(["statistic", "value"], Object.entries(lt).map(([k, v]) => h("tr", {}, h("td", {}, k), h("td", { class: "num" }, typeof v === "object" ? JSON.stringify(v) : fmtNum(v)))), { id: "loop-timing" });
+  const value = (k, v) => {
+    if (k === "t0_unix_s") return fmtUnix(v);
+    return typeof v === "object" && v !== null ? JSON.stringify(v) : fmtNum(v);
+  };
+  const label = (k) => (k === "t0_unix_s" ? "sequence start (t = 0)" : k);
+  return table(["statistic", "value"], Object.entries(lt).map(([k, v]) => h("tr", {}, h("td", {}, label(k)),
+    h("td", { class: k === "t0_unix_s" ? "time" : "num", dataset: { stat: k } }, value(k, v)))), { id: "loop-timing" });
 }
 
-async function tracePlots(ctx, id, plotsEl, reset) {
+async function tracePlots(ctx, id, plotsEl, reset, run) {
   runTiming.requested = performance.now();
   let w;
   try { w = await api(`/runs/${id}/trace${qs({ max_points: MAX_POINTS })}`); } catch (err) {
@@ -113,14 +145,18 @@ async function tracePlots(ctx, id, plotsEl, reset) {
   const ch = w.channels; const u = w.units;
   if (!ch.time_s || !ch.time_s.length) { plotsEl.append(h("p", { class: "muted" }, "No trace was recorded.")); return []; }
   const has = (c) => Array.isArray(ch[c]) && ch[c].some((v) => v !== null);
-  const mk = (title, pid) => { const el = h("div", {}); plotsEl.append(h("div", { class: "plot", id: pid }, h("h3", {}, title), el)); return el; };
+  const m = run.metrics || {};
+  const span = `${fmtNum(ch.time_s[0], 3)} to ${fmtNum(ch.time_s[ch.time_s.length - 1], 3)} s`;
+  const mk = (title, pid, caption) => { const f = plotFigure(title, pid, { caption }); plotsEl.append(f.fig); return f.el; };
   const sets = [
-    ["Torque against time", "plot-torque", [["torque_ref_nm", "reference Mref", COLOURS.ref, 2], ["torque_nm", "measured M", COLOURS.meas, 1]], `torque [${u.torque_nm || "N·m"}]`],
-    ["Angle and setpoint", "plot-angle", [["angle_deg", "angle", COLOURS.angle, 1.2], ["setpoint_deg", "setpoint", COLOURS.setpoint, 1.2]], "angle [deg]"],
+    ["Torque against time", "plot-torque", [["torque_ref_nm", "reference Mref", COLOURS.ref, 2], ["torque_nm", "measured M", COLOURS.meas, 1]], `torque [${u.torque_nm || "N·m"}]`,
+      typeof m.torque_rms_error_pct === "number" ? `; RMS error ${fmtNum(m.torque_rms_error_pct, 3)} % and peak error ${fmtNum(m.torque_peak_error_pct, 3)} % of the maximum torque` : ""],
+    ["Angle and setpoint", "plot-angle", [["angle_deg", "angle", COLOURS.angle, 1.2], ["setpoint_deg", "setpoint", COLOURS.setpoint, 1.2]], "angle [deg]",
+      typeof m.final_position_error_deg === "number" ? `; final position error ${fmtNum(m.final_position_error_deg, 3)} deg` : ""],
     ["Pressure and pressure reference", "plot-pressure", [["pressure_bar", "pressure", COLOURS.pressure, 1.2], ["pressure_ref_bar", "pressure reference", COLOURS.pressureRef, 1.2],
-      ["supply_pressure_bar", "supply", COLOURS.extra[0], 1]], "pressure [bar]"],
-    ["Chamber pressures", "plot-chambers", [["pressure_cap_bar", "cap", COLOURS.extra[1], 1], ["pressure_annulus_bar", "annulus", COLOURS.extra[2], 1]], "pressure [bar]"],
-  ].map(([title, pid, series, yLabel]) => [title, pid, series.filter(([c]) => has(c)), yLabel]).filter(([, , s]) => s.length);
+      ["supply_pressure_bar", "supply", COLOURS.extra[0], 1]], "pressure [bar]", typeof m.peak_pressure_bar === "number" ? `; peak ${fmtNum(m.peak_pressure_bar, 4)} bar` : ""],
+    ["Chamber pressures", "plot-chambers", [["pressure_cap_bar", "cap", COLOURS.extra[1], 1], ["pressure_annulus_bar", "annulus", COLOURS.extra[2], 1]], "pressure [bar]", ""],
+  ].map(([title, pid, series, yLabel, extra]) => [title, pid, series.filter(([c]) => has(c)), yLabel, extra]).filter(([, , s]) => s.length);
   const plots = [];
   let zoomed = false;
   async function zoom(t0, t1) {
@@ -134,13 +170,15 @@ async function tracePlots(ctx, id, plotsEl, reset) {
     } catch (err) { banner(err.message); }
   }
   const timeSeries = [];
-  for (const [title, pid, series, yLabel] of sets) {
+  for (const [title, pid, series, yLabel, extra] of sets) {
     const data = [ch.time_s, ...series.map(([c]) => ch[c])];
-    const p = timePlot(mk(title, pid), { yLabel, sync: `run${id}`, onZoom: zoom, data, series: series.map(([, label, stroke, width]) => ({ label, stroke, width })) });
+    const caption = `${span}: ${describeSeries(series.map(([c, label]) => [label, ch[c], u[c]]))}${extra}.`;
+    const p = timePlot(mk(title, pid, caption), { yLabel, sync: `run${id}`, onZoom: zoom, data, series: series.map(([, label, stroke, width]) => ({ label, stroke, width })) });
     plots.push(p); timeSeries.push(series.map(([c]) => c));
   }
   const xySeries = [["torque_ref_nm", "reference Mref", COLOURS.ref, 2], ["torque_nm", "measured M", COLOURS.meas, 1]].filter(([c]) => has(c));
-  const xy = xyPlot(mk("Torque against valve angle", "plot-torque-angle"), { xLabel: "valve angle [deg]", yLabel: "torque [N·m]",
+  const xyCaption = `valve angle ${describeSeries([["", ch.angle_deg, "deg"]]).replace(/^: /, "")}; ${describeSeries(xySeries.map(([c, label]) => [label, ch[c], u[c]]))}.`;
+  const xy = xyPlot(mk("Torque against valve angle", "plot-torque-angle", xyCaption), { xLabel: "valve angle [deg]", yLabel: "torque [N·m]",
     series: xySeries.map(([, label, stroke, width]) => ({ label, stroke, width })), data: [null, ...xySeries.map(([c]) => [ch.angle_deg, ch[c]])] });
   plotsEl.insertBefore(plotsEl.lastChild, plotsEl.children[1]);
   plots.push(xy);

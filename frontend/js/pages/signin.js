@@ -5,8 +5,33 @@ import { navigate } from "../router.js";
 import { banner, session } from "../ui.js";
 import { loadUser } from "../main.js";
 
+// Where to go after signing in. `next` comes from the address bar, so anybody can craft a link
+// with it: only a path of this origin is followed, anything else falls back to "/". Browsers
+// read "\" as "/" and drop tabs and newlines while parsing a URL, so "/\evil", "/%5Cevil" and
+// "/%09/evil" can all turn into "//evil" (another host); the value is therefore also checked
+// percent-decoded (until it no longer changes), and finally resolved against our origin.
+const UNSAFE = /[\\\u0000-\u001f\u007f-\u009f]/; // a backslash or a control character
+const SPACE = /\s/;
+
+function decodedForms(value) {
+  const forms = [value];
+  for (let i = 0; i < 3; i++) {
+    let next;
+    try { next = decodeURIComponent(forms[forms.length - 1]); } catch { return null; } // malformed %
+    if (next === forms[forms.length - 1]) return forms;
+    forms.push(next);
+  }
+  return null; // still changing after three decodings: nothing we link to looks like that
+}
+
 function safeNext(next) {
-  return next && next.startsWith("/") && !next.startsWith("//") && !next.startsWith("/signin") ? next : "/";
+  if (typeof next !== "string" || SPACE.test(next)) return "/";
+  const forms = decodedForms(next);
+  if (!forms || forms.some((f) => !f.startsWith("/") || f.startsWith("//") || UNSAFE.test(f))) return "/";
+  let url;
+  try { url = new URL(next, location.origin); } catch { return "/"; }
+  if (url.origin !== location.origin || url.pathname.startsWith("/signin")) return "/";
+  return url.pathname + url.search + url.hash;
 }
 
 export async function signinPage(ctx) {
