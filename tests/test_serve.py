@@ -36,7 +36,8 @@ def _cmdline(pid: int) -> list[str]:
 
 def _kind(pid: int) -> str:
     cmd = _cmdline(pid)
-    return "rig" if "--rig" in cmd else "campaigns" if "--campaigns" in cmd else "?"
+    return ("node" if "rig-node" in cmd else "rig" if "--rig" in cmd
+            else "campaigns" if "--campaigns" in cmd else "?")
 
 
 def _wait(pred, timeout: float, what: str):
@@ -98,16 +99,19 @@ def test_serve_runs_the_demo_job_on_its_embedded_worker_and_restarts_it(served):
     run = _run_to_end(c)
     assert run["status"] == "finished", run.get("abort_reason")
     assert run["verdict"] == "pass"
-    kids = _wait(lambda: (k if len(k := _children(proc.pid)) == 2 else None), 30,
+    kids = _wait(lambda: (k if len(k := _children(proc.pid)) == 3 else None), 30,
                  "the embedded workers")
-    assert sorted(_kind(k) for k in kids) == ["campaigns", "rig"]
-    (child,) = [k for k in kids if _kind(k) == "rig"]
-    os.kill(child, signal.SIGKILL)  # the rig worker dies ...
-    new = _wait(lambda: [p for p in _children(proc.pid) if p != child and _kind(p) == "rig"],
-                30, "a restart")
-    assert new  # ... and is started again
-    run = _run_to_end(c)
-    assert run["status"] == "finished", run.get("abort_reason")
+    # the simulated rig is a rig-node process and the worker that drives it (issue 15)
+    assert sorted(_kind(k) for k in kids) == ["campaigns", "node", "rig"]
+    for kind in ("rig", "node"):
+        (child,) = [k for k in _children(proc.pid) if _kind(k) == kind]
+        os.kill(child, signal.SIGKILL)  # the rig worker (then the node) dies ...
+        new = _wait(lambda child=child, kind=kind: [p for p in _children(proc.pid)
+                                                    if p != child and _kind(p) == kind],
+                    30, f"a restart of the {kind}")
+        assert new  # ... and is started again
+        run = _run_to_end(c)
+        assert run["status"] == "finished", run.get("abort_reason")
     # the compute worker runs a campaign
     r = c.post("/campaigns", json={"strategies": ["pressure_limitation"],
                                    "perturbations": ["V-valve-bandwidth"], "samples_per_row": 1,

@@ -29,7 +29,7 @@ PHYSICAL = {"PressureRef": "bar", "ValveCommand": "1", "PositionerSetpoint": "de
 
 
 def test_dbc_is_versioned_and_every_physical_signal_has_its_unit():
-    assert DBC_VERSION == "1.0"
+    assert DBC_VERSION == "1.1"
     seen = {}
     for m in database().messages:
         for s in m.signals:
@@ -112,6 +112,7 @@ def test_worst_case_frame_length_and_bus_load_budget():
 def test_bus_check_cli_prints_the_load():
     res = CliRunner().invoke(app, ["bus", "check", "--rate-hz", "500", "--bitrate", "1000000"])
     assert res.exit_code == 0, res.output
-    assert "worst-case bus load: 21.3 %" in res.output
+    # protocol 1.1: an 8-byte status (armed run, command gaps) and RigArm at 1 Hz (21.3 % in 1.0)
+    assert "worst-case bus load: 21.8 %" in res.output
     res = CliRunner().invoke(app, ["bus", "check", "--rate-hz", "1000", "--bitrate", "125000"])
     assert res.exit_code == 1 and "ABOVE" in res.output

@@ -54,3 +54,51 @@ class MemorySink:
 
     def store_artifact(self, run_id: int, kind: str, data: bytes, media_type: str) -> None:
         self.artifacts[kind] = data
+
+
+class SpecBook(dict):
+    """The simulated node's loader in tests without a database: run id -> RunSpec (what the
+    worker's RigArm frame names; the seed it carries replaces the spec's)."""
+
+    def __call__(self, run_id: int, seed: int):
+        from dataclasses import replace
+
+        spec = self[run_id]
+        return replace(spec, options=replace(spec.options, seed=seed))
+
+
+class SimRig:
+    """A simulated rig as the worker has one with ``--simulated``: a CAN rig on the
+    in-process virtual bus and the simulated node started beside it (no database: the
+    node's runs come from :attr:`book`)."""
+
+    def __init__(self, channel: str, pacing: str = "lockstep", *,
+                 bitrate: int | None = None, **node_kw) -> None:
+        from valverig.bus.factory import open_bus
+        from valverig.bus.simnode import SimulatedRigNode
+        from valverig.worker.rig import CanRig
+
+        self.book = SpecBook()
+        self.node = SimulatedRigNode(channel, pacing=pacing, loader=self.book,
+                                     bus_bitrate=bitrate, **node_kw).start()
+        self.rig = CanRig(open_bus("virtual", channel, bitrate or 1_000_000,
+                                   limit_bandwidth=bitrate is not None), pacing=pacing,
+                          direct_read=False)
+
+    @property
+    def link(self):
+        return self.rig.link
+
+    def executor(self, **kw):
+        from valverig.worker.runner import RunExecutor
+
+        return RunExecutor(self.rig, **kw)
+
+    def run(self, run_id: int, spec, sink, *, executor=None, **execute_kw):
+        """Execute ``spec`` as run ``run_id`` (registered with the node first)."""
+        self.book[run_id] = spec
+        return (executor or self.executor()).execute(run_id, spec, sink, **execute_kw)
+
+    def close(self) -> None:
+        self.rig.close()
+        self.node.stop()

@@ -9,16 +9,14 @@ import threading
 import time
 
 import can
+import numpy as np
 import pytest
-from fakes import MemorySink
+from fakes import MemorySink, SimRig
 
 from valverig.bus.codec import Codec, Command, Mode
-from valverig.bus.factory import open_bus
 from valverig.bus.simnode import SimulatedRigNode
-from valverig.physics import RunSpec
+from valverig.physics import RunSpec, simulate
 from valverig.physics.sequence import Hold, Ramp
-from valverig.worker.link import RigLink
-from valverig.worker.runner import RunExecutor
 
 DEMO_CRITERIA = {"torque_rms_error_pct": {"max": 5.0, "marginal_above": 4.0},
                  "torque_peak_error_pct": {"max": 15.0},
@@ -29,11 +27,9 @@ SEQ = [Hold(duration_s=1.0), Ramp(target_deg=30.0), Hold(duration_s=0.5)]
 @pytest.fixture
 def rig(request):
     channel = f"t-faults-{request.node.name}"
-    node = SimulatedRigNode(channel, pacing="lockstep").start()
-    link = RigLink(open_bus("virtual", channel))
-    yield node, link
-    link.close()
-    node.stop()
+    sim = SimRig(channel)
+    yield sim
+    sim.close()
 
 
 def _safe_commands(blf: bytes) -> list[float]:
@@ -47,51 +43,45 @@ def _safe_commands(blf: bytes) -> list[float]:
 
 
 def test_one_percent_dropped_frames_completes_within_its_criteria(rig):
-    node, link = rig
+    node = rig.node
     node.faults.drop_fraction = 0.01
     sink = MemorySink()
-    out = RunExecutor(link, pacing="lockstep", node=node).execute(
-        1, RunSpec(sequence=SEQ), sink, criteria=DEMO_CRITERIA)
+    out = rig.run(1, RunSpec(sequence=SEQ), sink, criteria=DEMO_CRITERIA)
     assert out.status == "finished", out.abort_reason
     assert out.verdict == "pass"
     assert out.metrics["torque_rms_error_pct"] < 3.0
 
 
-def test_ten_percent_dropped_frames_completes_or_aborts_stale_never_a_wrong_verdict(rig):
-    node, link = rig
-    node.faults.drop_fraction = 0.10
+@pytest.mark.parametrize("loss", [0.01, 0.10, 0.25])
+def test_lost_frames_in_lockstep_cost_resends_never_the_numbers(rig, loss):
+    """Issue 15: a lost command or sample is asked for again (the Resend bit), so a lockstep
+    run over a lossy transport equals the offline simulation, with the resends counted."""
+    node = rig.node
+    node.faults.drop_fraction = loss
+    node.faults.drop_commands = loss
+    spec = RunSpec(sequence=SEQ)
     sink = MemorySink()
-    out = RunExecutor(link, pacing="lockstep", node=node).execute(
-        2, RunSpec(sequence=SEQ), sink, criteria=DEMO_CRITERIA)
-    if out.status == "aborted":
-        assert "stale measurements" in out.abort_reason
-        assert out.verdict is None
-    else:
-        assert out.status == "finished"
-        # the verdict is what the measured metrics say, judged like any run
-        rms = out.metrics["torque_rms_error_pct"]
-        assert (out.verdict == "pass") == (rms <= 4.0 and out.metrics[
-            "torque_peak_error_pct"] <= 15.0 and out.metrics["final_position_error_deg"] <= 1.0)
+    out = rig.run(2, spec, sink, criteria=DEMO_CRITERIA)
+    assert out.status == "finished", out.abort_reason
+    offline = simulate(spec)
+    np.testing.assert_array_equal(sink.writer.trace()["torque_nm"], offline.trace["torque_nm"])
+    assert out.loop_stats["link"]["resends"] > 0.5 * loss * out.samples
 
 
 def test_delayed_frames_complete(rig):
-    node, link = rig
+    node = rig.node
     node.faults.delay_s = 0.005
     sink = MemorySink()
-    out = RunExecutor(link, pacing="lockstep", node=node).execute(
-        3, RunSpec(sequence=[Hold(duration_s=0.5), Ramp(target_deg=20.0)]), sink)
+    out = rig.run(3, RunSpec(sequence=[Hold(duration_s=0.5), Ramp(target_deg=20.0)]), sink)
     assert out.status == "finished", out.abort_reason
 
 
-def _realtime_rig(request, channel: str, bitrate: int | None = None):
-    """A real-time simulated node and the worker's link on ``channel`` (a bandwidth-limited
+def _realtime_rig(request, channel: str, bitrate: int | None = None) -> SimRig:
+    """A real-time simulated node and the worker's rig on ``channel`` (a bandwidth-limited
     bus when ``bitrate`` is given)."""
-    node = SimulatedRigNode(channel, pacing="realtime", bus_bitrate=bitrate).start()
-    link = RigLink(open_bus("virtual", channel, bitrate or 1_000_000,
-                            limit_bandwidth=bitrate is not None))
-    request.addfinalizer(node.stop)
-    request.addfinalizer(link.close)
-    return node, link
+    sim = SimRig(channel, "realtime", bitrate=bitrate)
+    request.addfinalizer(sim.close)
+    return sim
 
 
 def _inject_after(node: SimulatedRigNode, periods: int, fault: str) -> list[float]:
@@ -112,30 +102,28 @@ def _inject_after(node: SimulatedRigNode, periods: int, fault: str) -> list[floa
 
 
 def test_a_silent_node_aborts_within_300_ms_with_the_safe_state_commanded(request):
-    node, link = _realtime_rig(request, "t-faults-silent-rt")
+    rig = _realtime_rig(request, "t-faults-silent-rt")
     sink = MemorySink()
-    silent_at = _inject_after(node, 500, "silent")
-    out = RunExecutor(link, pacing="realtime", node=node).execute(
-        4, RunSpec(sequence=[Hold(duration_s=600.0)]), sink)
-    assert out.status == "aborted" and "stale measurements" in out.abort_reason
+    silent_at = _inject_after(rig.node, 500, "silent")
+    out = rig.run(4, RunSpec(sequence=[Hold(duration_s=600.0)]), sink)
+    assert out.status == "aborted" and out.abort_reason.startswith("rig lost: no sample")
     safe = _safe_commands(sink.artifacts["can.blf"])
     assert safe and safe[0] - silent_at[0] < 0.3
 
 
 def test_a_bandwidth_limited_bus_carries_a_normal_run(request):
     """The limit itself does not disturb a run: the protocol uses well under half the bus."""
-    node, link = _realtime_rig(request, "t-faults-limited-ok", 1_000_000)
-    out = RunExecutor(link, pacing="realtime", node=node).execute(
-        6, RunSpec(sequence=[Hold(duration_s=1.0)]), MemorySink())
+    rig = _realtime_rig(request, "t-faults-limited-ok", 1_000_000)
+    out = rig.run(6, RunSpec(sequence=[Hold(duration_s=1.0)]), MemorySink())
     assert out.status == "finished", out.abort_reason
 
 
 def test_a_babbling_node_saturates_the_bus_and_the_run_aborts_with_a_bus_fault(request):
-    node, link = _realtime_rig(request, "t-faults-babble", 1_000_000)
+    rig = _realtime_rig(request, "t-faults-babble", 1_000_000)
+    node = rig.node
     _inject_after(node, 250, "babble")  # half a second into the run
     t = time.monotonic()
-    out = RunExecutor(link, pacing="realtime", node=node).execute(
-        5, RunSpec(sequence=[Hold(duration_s=600.0)]), MemorySink())
+    out = rig.run(5, RunSpec(sequence=[Hold(duration_s=600.0)]), MemorySink())
     assert time.monotonic() - t < 60
     assert out.status == "aborted"
     assert out.abort_reason.startswith("bus fault") and "saturated" in out.abort_reason
@@ -149,33 +137,40 @@ def test_a_babbling_node_saturates_the_bus_and_the_run_aborts_with_a_bus_fault(r
     node.faults.babble = False
 
 
-def test_a_stalled_node_is_waited_for_in_lockstep_not_taken_for_a_lost_frame(rig):
-    """A sample made 0.4 s late (a thread stalled by a long garbage collection or a starved
-    CPU; the lockstep wait for a lost frame is 0.25 s) is waited for: the run stays
-    identical to the offline simulation."""
-    import numpy as np
-
-    from valverig.physics import simulate
-    from valverig.worker.runner import LOCKSTEP_MISS_S
-
-    node, link = rig
+def test_a_slow_node_is_waited_for_in_lockstep_and_asked_again(rig):
+    """A sample made 0.4 s late (a node thread starved of its CPU) is asked for again and
+    waited for: the run stays identical to the offline one."""
+    node = rig.node
     real_send = node._send_measurement
     stalled: list[int] = []
 
     def stall_once(first: bool = False) -> None:
         if node.periods == 200 and not stalled:
             stalled.append(node.periods)
-            time.sleep(LOCKSTEP_MISS_S + 0.15)
+            time.sleep(0.4)
         real_send(first=first)
 
     node._send_measurement = stall_once
     spec = RunSpec(sequence=SEQ)
     sink = MemorySink()
-    out = RunExecutor(link, pacing="lockstep", node=node).execute(5, spec, sink)
+    out = rig.run(5, spec, sink)
     assert stalled and out.status == "finished", out.abort_reason
     offline = simulate(spec)
     np.testing.assert_array_equal(sink.writer.trace()["torque_nm"], offline.trace["torque_nm"])
     assert out.metrics["torque_rms_error_pct"] == offline.metrics.torque_rms_error_pct
+    assert out.loop_stats["link"]["resends"] >= 1
+
+
+def test_a_node_silent_in_lockstep_is_a_lost_rig_within_a_second(rig):
+    """Not late but gone: no frame at all for 1 s of asking again (a lockstep rig on a busy
+    machine may be slow; real time allows 200 ms), then the safe state."""
+    node = rig.node
+    at = _inject_after(node, 300, "silent")
+    sink = MemorySink()
+    out = rig.run(7, RunSpec(sequence=SEQ), sink)
+    assert out.status == "aborted" and out.abort_reason.startswith("rig lost: no sample")
+    safe = _safe_commands(sink.artifacts["can.blf"])
+    assert safe and 0.9 < safe[0] - at[0] < 2.0
 
 
 def _hold_the_gil(seconds: float) -> None:
@@ -191,11 +186,7 @@ def _hold_the_gil(seconds: float) -> None:
 def test_a_stall_of_the_whole_process_neither_trips_the_watchdog_nor_changes_the_run(rig):
     """Worker, node and bus threads all stopped for about 0.8 s (more than the node's 300 ms
     watchdog and the 0.25 s lockstep wait): the run finishes identical to the offline one."""
-    import numpy as np
-
-    from valverig.physics import simulate
-
-    node, link = rig
+    node = rig.node
     stalls: list[float] = []
 
     def stall() -> None:
@@ -209,9 +200,34 @@ def test_a_stall_of_the_whole_process_neither_trips_the_watchdog_nor_changes_the
     threading.Thread(target=stall, daemon=True).start()
     spec = RunSpec(sequence=SEQ)
     sink = MemorySink()
-    out = RunExecutor(link, pacing="lockstep", node=node).execute(6, spec, sink)
+    out = rig.run(6, spec, sink)
     assert stalls and stalls[0] > 0.35
     assert out.status == "finished", out.abort_reason
     assert not node.watchdog_tripped
     offline = simulate(spec)
     np.testing.assert_array_equal(sink.writer.trace()["torque_nm"], offline.trace["torque_nm"])
+
+
+def test_a_node_that_restarts_under_a_run_aborts_it_not_continues_it(request):
+    """The node stops and a fresh one takes the bus (its alive counter starts again, its
+    status shows no run armed): the worker aborts the run rather than drive a new rig."""
+    channel = "t-faults-restart"
+    rig = SimRig(channel)
+    request.addfinalizer(rig.rig.close)
+    first = rig.node
+    fresh: list[SimulatedRigNode] = []
+
+    def restart() -> None:
+        end = time.monotonic() + 60.0
+        while first.periods < 300 and time.monotonic() < end:
+            time.sleep(0.002)
+        first.stop()
+        fresh.append(SimulatedRigNode(channel, pacing="lockstep", loader=rig.book).start())
+
+    threading.Thread(target=restart, daemon=True).start()
+    out = rig.run(8, RunSpec(sequence=[Hold(duration_s=600.0)]), MemorySink())
+    for n in fresh:
+        n.stop()
+    assert out.status == "aborted"
+    assert out.abort_reason.startswith("rig node restarted"), out.abort_reason
+    assert fresh and fresh[0].run_id == 0  # the fresh node was never armed for it

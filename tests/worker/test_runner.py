@@ -10,15 +10,12 @@ import time
 import can
 import numpy as np
 import pytest
-from fakes import MemorySink
+from fakes import MemorySink, SimRig
 
 from valverig.bus.codec import Codec, Command, Mode
-from valverig.bus.factory import open_bus
-from valverig.bus.simnode import SimulatedRigNode
 from valverig.physics import RunSpec, simulate
 from valverig.physics.sequence import Hold, Ramp
-from valverig.worker.link import RigLink
-from valverig.worker.runner import WORKER_CHANNELS, RunExecutor
+from valverig.worker.runner import WORKER_CHANNELS
 
 SHORT = [Hold(duration_s=0.5), Ramp(target_deg=30.0, speed_deg_s=8.0), Hold(duration_s=3.0)]
 
@@ -26,11 +23,9 @@ SHORT = [Hold(duration_s=0.5), Ramp(target_deg=30.0, speed_deg_s=8.0), Hold(dura
 @pytest.fixture
 def rig(request):
     channel = f"t-runner-{request.node.name}"
-    node = SimulatedRigNode(channel, pacing="lockstep").start()
-    link = RigLink(open_bus("virtual", channel))
-    yield node, link
-    link.close()
-    node.stop()
+    sim = SimRig(channel)
+    yield sim
+    sim.close()
 
 
 def _commands(blf: bytes) -> list[tuple[float, Command]]:
@@ -46,10 +41,9 @@ def _commands(blf: bytes) -> list[tuple[float, Command]]:
 
 @pytest.mark.parametrize("strategy", ["pressure_limitation", "flow_control"])
 def test_lockstep_run_over_can_equals_the_offline_simulation(rig, strategy):
-    node, link = rig
     spec = RunSpec(strategy=strategy)
     sink = MemorySink()
-    out = RunExecutor(link, pacing="lockstep", node=node).execute(1, spec, sink)
+    out = rig.run(1, spec, sink)
     assert out.status == "finished", out.abort_reason
     offline = simulate(spec)
     tr = sink.writer.trace()
@@ -64,10 +58,9 @@ def test_lockstep_run_over_can_equals_the_offline_simulation(rig, strategy):
 
 
 def test_every_run_ends_depressurised_through_the_safe_valves(rig):
-    node, link = rig
+    node = rig.node
     sink = MemorySink()
-    out = RunExecutor(link, pacing="lockstep", node=node).execute(
-        2, RunSpec(sequence=SHORT), sink)
+    out = rig.run(2, RunSpec(sequence=SHORT), sink)
     assert out.status == "finished"
     cmds = _commands(sink.artifacts["can.blf"])
     assert cmds[-1][1].mode == Mode.DEPRESSURISE
@@ -89,7 +82,7 @@ def test_every_run_ends_depressurised_through_the_safe_valves(rig):
     ],
 )
 def test_interlocks_command_the_safe_state_before_the_abort_is_recorded(rig, fault, needle):
-    node, link = rig
+    node = rig.node
     sink = MemorySink()
 
     def inject() -> None:
@@ -97,8 +90,7 @@ def test_interlocks_command_the_safe_state_before_the_abort_is_recorded(rig, fau
         setattr(node.faults, fault, 300.0 if fault == "pressure_offset_bar" else True)
 
     threading.Thread(target=inject, daemon=True).start()
-    ex = RunExecutor(link, pacing="lockstep", node=node)
-    out = ex.execute(3, RunSpec(sequence=[Hold(duration_s=600.0)]), sink)
+    out = rig.run(3, RunSpec(sequence=[Hold(duration_s=600.0)]), sink)
     recorded_at = time.time()
     assert out.status == "aborted"
     assert needle in out.abort_reason
@@ -109,11 +101,10 @@ def test_interlocks_command_the_safe_state_before_the_abort_is_recorded(rig, fau
 
 
 def test_cancel_reaches_the_safe_state_within_100_ms(rig):
-    node, link = rig
     sink = MemorySink(cancel_at=time.monotonic() + 1.0)
-    ex = RunExecutor(link, pacing="lockstep", node=node, cancel_check=sink.cancel_requested)
+    ex = rig.executor(cancel_check=sink.cancel_requested)
     t_cancel_wall = time.time() + (sink.cancel_at - time.monotonic())
-    out = ex.execute(4, RunSpec(sequence=[Hold(duration_s=600.0)]), sink)
+    out = rig.run(4, RunSpec(sequence=[Hold(duration_s=600.0)]), sink, executor=ex)
     assert out.status == "cancelled"
     safe = [t for t, c in _commands(sink.artifacts["can.blf"]) if c.mode == Mode.SAFE]
     assert safe and safe[0] - t_cancel_wall < 0.1
@@ -122,11 +113,10 @@ def test_cancel_reaches_the_safe_state_within_100_ms(rig):
 def test_tracking_error_beyond_the_abort_limit_aborts(rig):
     """A torque transducer reading 4 kN·m off: the controller's bounded correction cannot
     close the gap, so the run aborts rather than emulate a wrong valve."""
-    node, link = rig
+    node = rig.node
     node.faults.torque_offset_nm = -4000.0
     sink = MemorySink()
-    out = RunExecutor(link, pacing="lockstep", node=node).execute(
-        5, RunSpec(sequence=SHORT), sink)
+    out = rig.run(5, RunSpec(sequence=SHORT), sink)
     assert out.status == "aborted"
     assert "tracking error beyond the abort limit" in out.abort_reason
 
@@ -139,7 +129,6 @@ def test_a_can_log_the_archive_cannot_take_is_kept_on_disk_with_a_note(rig, tmp_
     the log stays on the worker's disk and a note artifact says why and where."""
     from valverig.worker import runner
 
-    node, link = rig
 
     class Refusing(MemorySink):
         def store_artifact(self, run_id, kind, data, media_type):
@@ -153,8 +142,8 @@ def test_a_can_log_the_archive_cannot_take_is_kept_on_disk_with_a_note(rig, tmp_
     else:
         sink = Refusing()
     scratch = tmp_path / "spool"  # not there yet: the worker makes it
-    out = RunExecutor(link, pacing="lockstep", node=node, scratch_dir=scratch).execute(
-        7, RunSpec(sequence=SHORT), sink)
+    out = rig.run(7, RunSpec(sequence=SHORT), sink,
+                  executor=rig.executor(scratch_dir=scratch))
     assert out.status == "finished", out.abort_reason
     assert "can.blf" not in sink.artifacts
     note = sink.artifacts[runner.CAN_LOG_NOT_STORED].decode()
@@ -167,12 +156,11 @@ def test_a_can_log_the_archive_cannot_take_is_kept_on_disk_with_a_note(rig, tmp_
 
 
 def test_an_unusable_scratch_directory_falls_back_to_the_temp_directory(rig, tmp_path):
-    node, link = rig
     blocked = tmp_path / "not-a-directory"
     blocked.write_text("a file where the spool directory should be")
     sink = MemorySink()
-    out = RunExecutor(link, pacing="lockstep", node=node, scratch_dir=blocked).execute(
-        8, RunSpec(sequence=SHORT), sink)
+    out = rig.run(8, RunSpec(sequence=SHORT), sink,
+                  executor=rig.executor(scratch_dir=blocked))
     assert out.status == "finished", out.abort_reason
     assert _commands(sink.artifacts["can.blf"])[-1][1].mode == Mode.DEPRESSURISE
     assert out.metrics["cycles_completed"] is None and "strokes" in out.metrics

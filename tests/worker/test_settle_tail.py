@@ -6,32 +6,27 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fakes import MemorySink
+from fakes import MemorySink, SimRig
 
-from valverig.bus.factory import open_bus
-from valverig.bus.simnode import SimulatedRigNode
-from valverig.physics import RunSpec, SimOptions, simulate
+from valverig.physics import PositionerParameters, RunSpec, SimOptions, simulate
 from valverig.physics.simulate import prepare
-from valverig.worker.link import RigLink
-from valverig.worker.runner import RunExecutor
 
 
 @pytest.fixture
 def rig(request):
     channel = f"t-settle-{request.node.name}"
-    node = SimulatedRigNode(channel, pacing="lockstep").start()
-    link = RigLink(open_bus("virtual", channel))
-    yield node, link
-    link.close()
-    node.stop()
+    sim = SimRig(channel)
+    yield sim
+    sim.close()
 
 
 def test_the_worker_times_the_last_stroke_after_the_sequence_as_offline(rig):
-    node, link = rig
-    # strategy A, seed 2: the valve is 0.9 deg short of closed when the close ramp ends
-    spec = RunSpec(strategy="flow_control", options=SimOptions(seed=2))
+    # a lagging actuator (the positioner valve without its volume booster, C_max = 6e-8):
+    # its closing stroke ends after the sequence does, as in the physics test of the tail
+    lagging = PositionerParameters(valve_conductance_m3_s_pa=6e-8)
+    spec = RunSpec(positioner=lagging, options=SimOptions(seed=2))
     sink = MemorySink()
-    out = RunExecutor(link, pacing="lockstep", node=node).execute(1, spec, sink)
+    out = rig.run(1, spec, sink)
     assert out.status == "finished", out.abort_reason
     offline = simulate(spec)
     assert offline.settle_s > 0.0

@@ -11,23 +11,19 @@ import time
 
 import can
 import pytest
-from fakes import MemorySink
+from fakes import MemorySink, SimRig
 from sqlalchemy import event, select, text
 from sqlalchemy.exc import OperationalError
 from test_tracewriter import CHANNELS, put_blocks, signals, stored_chunks
 
 from valverig.bus.codec import Codec, Command, Mode
-from valverig.bus.factory import open_bus
-from valverig.bus.simnode import SimulatedRigNode
 from valverig.db import runs as runs_svc
 from valverig.db import traces
 from valverig.db.models import Job, Run
 from valverig.db.session import make_engine, make_sessionmaker, transaction
 from valverig.physics import RunSpec
 from valverig.physics.sequence import Hold
-from valverig.worker.link import RigLink
 from valverig.worker.process import Worker, WorkerOptions
-from valverig.worker.runner import RunExecutor
 from valverig.worker.tracewriter import TraceWriteError, TraceWriter
 
 
@@ -122,18 +118,14 @@ def test_a_full_disk_mid_run_aborts_with_the_safe_state_commanded(db, run_id, tm
                                       max_memory_samples=300, spool_path=spool)
             return self.writer
 
-    channel = "t-spool-enospc"
-    node = SimulatedRigNode(channel, pacing="lockstep").start()
-    link = RigLink(open_bus("virtual", channel))
+    rig = SimRig("t-spool-enospc")
     try:
         sink = Sink()
         t = time.monotonic()
-        res = RunExecutor(link, pacing="lockstep", node=node).execute(
-            run_id, RunSpec(sequence=[Hold(duration_s=120.0)]), sink)
+        res = rig.run(run_id, RunSpec(sequence=[Hold(duration_s=120.0)]), sink)
         wall = time.monotonic() - t
     finally:
-        link.close()
-        node.stop()
+        rig.close()
         out.engine.dispose()
     assert res.status == "aborted"
     assert res.abort_reason.startswith("trace not stored") and "No space left" in \

@@ -93,8 +93,8 @@ def test_known_dead_band_and_lag_are_recovered_through_the_api(client, db):
 def test_lockstep_worker_and_offline_simulation_give_the_same_test_metrics(client, db):
     """One metrics module for both: a short step series and a ramp loop through the API in
     lockstep give exactly the metrics of ``simulate`` on the run's snapshot."""
-    from valverig.bus.simnode import node_spec
     from valverig.physics import simulate
+    from valverig.snapshot import run_spec as node_spec
 
     job = client.post("/api/v1/jobs", json={
         "name": "same metrics", "profile_id": 1, "device_id": 1,

@@ -56,6 +56,7 @@ ID_PRESSURE = database().get_message_by_name("RigMeasurePressure").frame_id
 ID_STATUS = database().get_message_by_name("RigStatus").frame_id
 ID_WORKER_HB = database().get_message_by_name("WorkerHeartbeat").frame_id
 ID_RIG_HB = database().get_message_by_name("RigHeartbeat").frame_id
+ID_ARM = database().get_message_by_name("RigArm").frame_id
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,16 @@ class Command:
     positioner_setpoint_deg: float
     distributor: Distributor
     mode: Mode
+    counter: int
+    resend: bool = False
+
+
+@dataclass(frozen=True)
+class Arm:
+    """Arm the rig for run ``run_id`` (the node resets its sample counter)."""
+
+    run_id: int
+    seed: int
     counter: int
 
 
@@ -95,6 +106,10 @@ class Status:
     counter: int
     protocol_major: int
     protocol_minor: int
+    armed: bool = False
+    protocol_fault: bool = False
+    command_gaps: int = 0
+    armed_run: int = 0  # the armed run's id, low 16 bits (0: none)
 
     @property
     def interlock(self) -> str | None:
@@ -119,7 +134,7 @@ class Heartbeat:
     protocol_major: int
 
 
-Frame = Command | Motion | Pressures | Status | Heartbeat
+Frame = Command | Motion | Pressures | Status | Heartbeat | Arm
 
 
 def _clip(v: float, lo: float, hi: float) -> float:
@@ -137,6 +152,7 @@ class Codec:
         self._status = db.get_message_by_name("RigStatus")
         self._whb = db.get_message_by_name("WorkerHeartbeat")
         self._rhb = db.get_message_by_name("RigHeartbeat")
+        self._arm = db.get_message_by_name("RigArm")
         self._scaling = {m.frame_id: {sg.name: (sg.scale, sg.offset) for sg in m.signals}
                          for m in db.messages}
 
@@ -154,13 +170,17 @@ class Codec:
     # encoders ------------------------------------------------------------------------------
     def command(self, *, pressure_ref_bar: float, valve_command: float,
                 positioner_setpoint_deg: float, distributor: int, mode: int,
-                counter: int) -> can.Message:
+                counter: int, resend: bool = False) -> can.Message:
         return self._msg(self._cmd, {
             "PressureRef": _clip(pressure_ref_bar, 0.0, 655.35),
             "ValveCommand": _clip(valve_command, -1.0, 1.0),
             "PositionerSetpoint": _clip(positioner_setpoint_deg, -10.0, 121.07),
-            "Distributor": int(distributor), "Mode": int(mode),
+            "Distributor": int(distributor), "Mode": int(mode), "Resend": int(resend),
             "CommandCounter": counter & 0xFF})
+
+    def arm(self, *, run_id: int, seed: int, counter: int) -> can.Message:
+        return self._msg(self._arm, {"RunId": run_id & 0xFFFFFFFF, "Seed": seed & 0xFFFF,
+                                     "ArmCounter": counter & 0xFF})
 
     def motion(self, *, angle_deg: float, torque_nm: float, sample: int) -> can.Message:
         return self._msg(self._motion, {
@@ -179,13 +199,16 @@ class Codec:
     def status(self, *, mode: int, estop: bool = False, guard_door_open: bool = False,
                relief_active: bool = False, watchdog_tripped: bool = False,
                sensor_fault: bool = False, over_pressure_fault: bool = False,
-               counter: int = 0) -> can.Message:
+               counter: int = 0, armed: bool = False, protocol_fault: bool = False,
+               command_gaps: int = 0, armed_run: int = 0) -> can.Message:
         return self._msg(self._status, {
             "Mode": int(mode), "EStop": int(estop), "GuardDoorOpen": int(guard_door_open),
             "ReliefActive": int(relief_active), "WatchdogTripped": int(watchdog_tripped),
             "SensorFault": int(sensor_fault), "OverPressureFault": int(over_pressure_fault),
             "StatusCounter": counter & 0xFF, "ProtocolMajor": PROTOCOL_MAJOR,
-            "ProtocolMinor": PROTOCOL_MINOR})
+            "ProtocolMinor": PROTOCOL_MINOR, "Armed": int(armed),
+            "ProtocolFault": int(protocol_fault), "CommandGaps": min(int(command_gaps), 255),
+            "ArmedRun": armed_run & 0xFFFF})
 
     def heartbeat(self, *, sender: str, counter: int) -> can.Message:
         m = self._whb if sender == "worker" else self._rhb
@@ -207,14 +230,19 @@ class Codec:
                 d = self._cmd.decode(msg.data, decode_choices=False)
                 return Command(d["PressureRef"], d["ValveCommand"], d["PositionerSetpoint"],
                                Distributor(int(d["Distributor"]) % 3), Mode(int(d["Mode"]) % 3),
-                               int(d["CommandCounter"]))
+                               int(d["CommandCounter"]), bool(d["Resend"]))
             if fid == ID_STATUS:
                 d = self._status.decode(msg.data, decode_choices=False)
                 return Status(Mode(int(d["Mode"]) % 3), bool(d["EStop"]),
                               bool(d["GuardDoorOpen"]), bool(d["ReliefActive"]),
                               bool(d["WatchdogTripped"]), bool(d["SensorFault"]),
                               bool(d["OverPressureFault"]), int(d["StatusCounter"]),
-                              int(d["ProtocolMajor"]), int(d["ProtocolMinor"]))
+                              int(d["ProtocolMajor"]), int(d["ProtocolMinor"]),
+                              bool(d["Armed"]), bool(d["ProtocolFault"]),
+                              int(d["CommandGaps"]), int(d["ArmedRun"]))
+            if fid == ID_ARM:
+                d = self._arm.decode(msg.data, decode_choices=False)
+                return Arm(int(d["RunId"]), int(d["Seed"]), int(d["ArmCounter"]))
             if fid in (ID_WORKER_HB, ID_RIG_HB):
                 m = self._whb if fid == ID_WORKER_HB else self._rhb
                 d = m.decode(msg.data, decode_choices=False)

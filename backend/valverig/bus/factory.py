@@ -1,5 +1,7 @@
-"""Opening a CAN bus through python-can: ``virtual`` (the simulated rig, in-process) or any
-python-can interface by name and channel (``socketcan``, ``pcan``, ``kvaser``, ...)."""
+"""Opening a CAN bus through python-can: ``virtual`` (the simulated rig, in-process),
+``udp_multicast`` (processes of one machine: :mod:`valverig.bus.udp`, kept on loopback), or
+any python-can interface by name and channel (``socketcan`` with ``can0`` or a ``vcan0``,
+``pcan``, ``kvaser``, ...)."""
 
 from __future__ import annotations
 
@@ -17,6 +19,11 @@ def open_bus(interface: str = "virtual", channel: str = "valverig", bitrate: int
     (:mod:`valverig.bus.medium`); off by default, because lockstep runs faster than real
     time."""
     try:
+        if interface == "udp_multicast":
+            from .udp import LoopbackMulticastBus
+
+            return LoopbackMulticastBus(channel, receive_own_messages=receive_own_messages,
+                                        **kwargs)
         if interface == "virtual" and limit_bandwidth:
             from .medium import LimitedBus
 

@@ -41,6 +41,8 @@ def message_rates(rate_hz: float) -> dict[str, float]:
         "RigCommand": rate_hz, "RigMeasureMotion": rate_hz, "RigMeasurePressure": rate_hz,
         "RigStatus": min(rate_hz, STATUS_MAX_HZ), "WorkerHeartbeat": HEARTBEAT_HZ,
         "RigHeartbeat": HEARTBEAT_HZ,
+        # once per run; counted at its ceiling (a run a second) so the worst case holds
+        "RigArm": 1.0,
     }
 
 

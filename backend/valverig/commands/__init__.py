@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import typer
 
-from . import accounts, service, simulation, worker
+from . import accounts, rignode, service, simulation, worker
 
 
 def register_all(app: typer.Typer) -> None:
-    for mod in (simulation, service, worker, accounts):
+    for mod in (simulation, service, worker, rignode, accounts):
         mod.register(app)

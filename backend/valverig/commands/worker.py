@@ -18,12 +18,15 @@ def worker_cmd(
     simulated: Annotated[bool, typer.Option("--simulated", help="the simulated rig node "
                                             "(default unless --interface is given)")] = False,
     interface: Annotated[str | None, typer.Option(help="python-can interface: socketcan, "
-                                                  "pcan, kvaser, ...")] = None,
-    channel: Annotated[str | None, typer.Option(help="CAN channel, e.g. can0")] = None,
+                                                  "pcan, kvaser, ..., or udp_multicast (a "
+                                                  "`valverig rig-node` on this machine)")] = (
+        None),
+    channel: Annotated[str | None, typer.Option(help="CAN channel: can0, vcan0, or for "
+                                                "udp_multicast GROUP[:PORT]")] = None,
     bitrate: Annotated[int, typer.Option(help="CAN bitrate [bit/s]")] = 1_000_000,
-    lockstep: Annotated[bool, typer.Option("--lockstep", help="simulated rig: one control "
-                                           "period per command frame, as fast as possible")] = (
-        False),
+    lockstep: Annotated[bool, typer.Option("--lockstep", help="a simulated rig (in this "
+                                           "process or a rig-node): one control period per "
+                                           "command frame, as fast as possible")] = (False),
     realtime: Annotated[bool, typer.Option("--realtime", help="paced by the wall clock")] = (
         False),
     campaigns: Annotated[bool, typer.Option("--campaigns", help="a compute worker, bound to "
@@ -65,8 +68,8 @@ def worker_cmd(
         raise typer.Exit(2)
     settings = Settings()
     pacing = "lockstep" if lockstep else "realtime" if realtime else settings.sim_pacing
-    if interface and interface != "virtual":
-        pacing = "realtime"  # real hardware runs on the wall clock
+    if interface and interface != "virtual" and not lockstep:
+        pacing = "realtime"  # real hardware runs on the wall clock; a rig-node may lockstep
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
     opts = WorkerOptions(rig=rig, database_url=settings.database_url,
                          simulated=not interface or (interface == "virtual" and not channel),

@@ -9,13 +9,13 @@ import logging
 import os
 import signal
 import socket
-import tempfile
 import threading
 import time
 import uuid
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 from sqlalchemy import bindparam, select
@@ -26,9 +26,12 @@ from ..db.migrate import current_revision, head_revision
 from ..db.models import Run
 from ..db.session import make_engine
 from ..physics.simulate import warm_up
-from .link import RigLink
-from .runner import RunExecutor
-from .store import RigBusyError, RunStore
+from ..snapshot import run_spec
+from .node_runs import raise_priority
+from .orphans import default_spool_dir, log_dirs, sweep
+from .rig import CanRig
+from .runner import Outcome, RunExecutor, worker_error
+from .store import LeaseLostError, RigBusyError, RunStore
 
 log = logging.getLogger(__name__)
 HEARTBEAT_S = 1.0
@@ -150,9 +153,7 @@ class _Patient:
 def spec_from_snapshot(snapshot: dict, *, seed: int = 1):
     """The run as the physics package describes it (controllers, sequence, rig; for a
     simulated rig also the device's simulation parameters)."""
-    from ..bus.simnode import node_spec
-
-    return node_spec(snapshot, seed=seed)
+    return run_spec(snapshot, seed=seed)
 
 
 class Worker:
@@ -162,13 +163,12 @@ class Worker:
         self.engine = make_engine(opts.database_url)
         require_known_schema(self.engine)
         self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{opts.rig}:{uuid.uuid4().hex[:6]}"
-        self.spool_dir = Path(opts.spool_dir) if opts.spool_dir else (
-            Path(tempfile.gettempdir()) / "valverig-spool")
+        self.spool_dir = Path(opts.spool_dir) if opts.spool_dir else default_spool_dir()
         self.store = RunStore(self.engine, worker_id=self.worker_id, lease_s=opts.lease_s)
         self.runs_done = 0
         self._local = threading.local()
-        self.node: Any = None
-        self.link: RigLink | None = None
+        self.node: Any = None  # the simulated rig node beside this worker (--simulated)
+        self.rig: CanRig | None = None
 
     def _cancel_requested(self, run_id: int) -> bool:
         # one connection per polling thread, kept open: a fresh one per poll costs ~1 ms
@@ -189,13 +189,29 @@ class Worker:
         while not self.stop.wait(HEARTBEAT_S):
             try:
                 if self.registered:
-                    self.store.heartbeat(self.opts.rig)
+                    self.store.heartbeat(self.opts.rig, self._io_status())
                 if time.monotonic() - last_reap >= REAP_S:
                     last_reap = time.monotonic()
                     for rid in self.store.reap_expired():
                         log.warning("run %s aborted: worker lost", rid)
+                    self._sweep_can_logs()
             except Exception as err:
                 log.warning("heartbeat failed: %s", err)
+
+    def _io_status(self) -> dict | None:
+        try:
+            return self.rig.io_status() if self.rig is not None else None
+        except Exception as err:  # the heartbeat goes on without it
+            log.debug("rig status not readable: %s", err)
+            return None
+
+    def _sweep_can_logs(self) -> None:
+        """CAN logs that dead workers on this machine left for their runs, attached
+        (:mod:`valverig.worker.orphans`): at start-up and with every reaping pass."""
+        try:
+            sweep(self.engine, log_dirs(self.spool_dir))
+        except Exception as err:  # the database away: the next pass tries again
+            log.warning("CAN log sweep failed: %s: %s", type(err).__name__, err)
 
     def open(self) -> None:
         o = self.opts
@@ -215,17 +231,27 @@ class Worker:
             log.info("rig %s is busy: standing by", o.rig)
         warm_up()  # compile before the first run, so the first sample is not late
         if o.simulated:
+            # the in-process simulated rig: a CAN rig on the virtual bus, and the simulated
+            # node started beside it, reading runs as a rig-node process does
             from ..bus.simnode import SimulatedRigNode
+            from .node_runs import SnapshotLoader
 
-            channel = o.channel or f"valverig-{o.rig}-{os.getpid()}"
-            self.node = SimulatedRigNode(channel, pacing=o.pacing).start()
+            # a virtual bus of its own: two workers in one process (tests) never share one
+            channel = o.channel or f"valverig-{self.worker_id}"
+            self.node = SimulatedRigNode(channel, pacing=o.pacing, name=o.rig,
+                                         loader=SnapshotLoader(self.engine, o.rig)).start()
             bus = open_bus("virtual", channel)
         else:
+            # real I/O or a rig-node process: frames only (no simulator in this process)
             bus = open_bus(o.interface, o.channel or "can0", o.bitrate)
-        self.link = RigLink(bus)
-        self.executor = RunExecutor(self.link, pacing=o.pacing, node=self.node,
-                                    cancel_check=self._cancel_requested, stop=self.stop,
-                                    scratch_dir=self.spool_dir)
+        if raise_priority():
+            log.info("scheduling priority raised")
+        self.rig = CanRig(bus, pacing=o.pacing, direct_read=not o.simulated and
+                          o.interface != "virtual")
+        self.executor = RunExecutor(self.rig, cancel_check=self._cancel_requested,
+                                    stop=self.stop, scratch_dir=self.spool_dir,
+                                    log_owner=self.worker_id)
+        self._sweep_can_logs()
 
     def serve_forever(self) -> int:
         bg = threading.Thread(target=self._background, name="worker-heartbeat", daemon=True)
@@ -259,36 +285,70 @@ class Worker:
         return 0
 
     def run_one(self, claimed) -> None:
-        snap = claimed.snapshot
-        try:
-            spec = spec_from_snapshot(snap, seed=self.opts.seed)
-        except Exception as err:
-            self.store.finish(claimed.run_id, status="aborted", metrics=None,
-                              criteria_results=[], verdict=None,
-                              abort_reason=f"snapshot not runnable: {err}", loop_stats=None)
-            return
-        log.info("run %s on %s: %s, %s", claimed.run_id, self.opts.rig, spec.strategy,
-                 spec.profile.name if spec.profile else "")
+        """Execute one claimed run and record its outcome. A run can never end the worker:
+        whatever fails for it (its snapshot, its execution, recording its outcome) ends that
+        run ``aborted`` with the error as its reason, the rig in its safe state, and the
+        worker goes on to the next run."""
         t_exec = time.perf_counter()
-        out = self.executor.execute(
-            claimed.run_id, spec, _Patient(self.store, self.spool_dir),
-            criteria=snap.get("criteria"),
-            device_max_torque_nm=(snap.get("device") or {}).get("max_allowable_torque_nm"),
-            device_rated_torque_nm=(snap.get("device") or {}).get("rated_torque_nm"),
-            # the simulated node runs a positioner model even without device parameters
-            device_simulated=self.node is not None
-            or bool((snap.get("device") or {}).get("simulation")))
-        never = threading.Event()
-        with_database(lambda: self.store.renew(claimed.run_id), "renew", stop=never)
-        with_database(lambda: self.store.finish(
-            claimed.run_id, status=out.status, metrics=out.metrics,
-            criteria_results=out.criteria_results, verdict=out.verdict,
-            abort_reason=out.abort_reason, loop_stats=out.loop_stats), "finish", stop=never)
+        try:
+            out = self._execute(claimed)
+        except Exception as err:  # the one catch-all of a run, at the run's boundary
+            log.exception("run %s failed in the worker", claimed.run_id)
+            self.executor.command_safe(setpoint_deg=self.executor.setpoint_deg)
+            out = Outcome("aborted", None, worker_error(err), None, [], 0, None,
+                          time.perf_counter() - t_exec, self.executor.safe_command_at)
+        self._record(claimed.run_id, out)
         self.runs_done += 1
         log.info("run %s executed in %.2f s wall", claimed.run_id, time.perf_counter() - t_exec)
         log.info("run %s %s%s", claimed.run_id, out.status,
                  f" ({out.abort_reason})" if out.abort_reason else
                  f", verdict {out.verdict}" if out.verdict else "")
+
+    def _execute(self, claimed) -> Outcome:
+        snap = claimed.snapshot
+        try:
+            spec = spec_from_snapshot(snap, seed=self.opts.seed)
+        except Exception as err:
+            return Outcome("aborted", None, f"snapshot not runnable: {err}", None, [], 0, None,
+                           0.0)
+        log.info("run %s on %s: %s, %s", claimed.run_id, self.opts.rig, spec.strategy,
+                 spec.profile.name if spec.profile else "")
+        device = snap.get("device") or {}
+        return self.executor.execute(
+            claimed.run_id, spec, _Patient(self.store, self.spool_dir),
+            criteria=snap.get("criteria"),
+            device_max_torque_nm=device.get("max_allowable_torque_nm"),
+            device_rated_torque_nm=device.get("rated_torque_nm"),
+            # a simulated rig runs a positioner model even without device parameters
+            device_simulated=bool((snap.get("rig") or {}).get("simulated"))
+            or bool(device.get("simulation")))
+
+    def _record(self, run_id: int, out: Outcome) -> None:
+        """Store the run's outcome (waiting for a restarting database). A run this worker no
+        longer holds (reaped while the database was away) keeps what the reaper wrote; an
+        outcome the database refuses is stored as an abort that says so."""
+        never = threading.Event()
+        try:
+            with_database(lambda: self.store.renew(run_id), "renew", stop=never)
+            with_database(lambda: self.store.finish(
+                run_id, status=out.status, metrics=out.metrics,
+                criteria_results=out.criteria_results, verdict=out.verdict,
+                abort_reason=out.abort_reason, loop_stats=out.loop_stats), "finish",
+                stop=never)
+            return
+        except LeaseLostError as err:
+            log.warning("run %s: outcome %s not recorded: %s", run_id, out.status, err)
+            return
+        except Exception as err:
+            log.exception("run %s: outcome %s not recorded", run_id, out.status)
+            refused = err
+        try:  # the bare outcome, which any database takes
+            with_database(lambda: self.store.finish(
+                run_id, status="aborted", metrics=None, criteria_results=[], verdict=None,
+                abort_reason=worker_error(refused, "recording the outcome"), loop_stats=None),
+                "finish", stop=never)
+        except Exception:  # its lease expires: the reaper ends it ("worker lost")
+            log.exception("run %s: not even its abort could be recorded", run_id)
 
     def close(self) -> None:
         try:
@@ -296,20 +356,33 @@ class Worker:
                 self.store.release_rig(self.opts.rig)
         except Exception as err:
             log.warning("could not release rig %s: %s", self.opts.rig, err)
-        if self.link is not None:
-            self.link.close()
+        if self.rig is not None:
+            self.rig.close()
         if self.node is not None:
             self.node.stop()
         self.engine.dispose()
 
 
+def stop_on_signals(*events: threading.Event) -> None:
+    """SIGTERM and SIGINT set ``events``: the worker stops cleanly (its run aborted into the
+    safe state, its rig released). The handler ignores further signals before it sets them:
+    a second signal (systemd signals the whole control group and ``serve`` its workers too,
+    a terminal's Ctrl-C reaches the process group, the parent's death sends one more) that
+    arrived inside ``Event.set`` would run the handler again in the same thread, which would
+    then wait forever for the lock the first one holds."""
+
+    def handle(_sig: int, _frame: FrameType | None) -> None:
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, signal.SIG_IGN)
+        for e in events:
+            e.set()
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, handle)
+
+
 def run_worker(opts: WorkerOptions) -> int:
     w = Worker(opts)
-
-    def _stop(_sig, _frm) -> None:
-        w.stop.set()
-
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
+    stop_on_signals(w.stop)
     w.open()
     return w.serve_forever()

@@ -2,11 +2,13 @@
 package (the same compiled ``control_period`` the offline simulator calls), interlocks, the
 trace, criteria, and a safe end however the run ends.
 
-Per control period k (t_k = k Tc): wait for sample k from the rig (lockstep: the next frame;
-realtime: the absolute deadline), check the interlocks, run ``control_period``, send the
-command frame, buffer the trace row. The trace goes to a writer thread in blocks of at most
-0.1 s, so a slow database never stalls the loop. After the sequence: a depressurise phase
-(pump unloaded, relief vented), then the criteria and the verdict.
+The rig is behind one boundary (:class:`valverig.worker.rig.Rig`: real I/O, a rig-node
+process, or a simulated node beside the worker on the in-process bus, all the same CAN
+frames). Per control period k (t_k = k Tc): the rig's sample of the period (lockstep: the one
+answering the last command; realtime: the newest at the absolute deadline), the interlocks,
+``control_period``, the period's command, the trace row. The trace goes to a writer thread
+in blocks of at most 0.1 s, so a slow database never stalls the loop. After the sequence: a
+depressurise phase (pump unloaded, relief vented), then the criteria and the verdict.
 
 The loop runs ``prep.n_ctrl`` periods at most: the sequence's and, after a sequence ending
 with a ramp, the settle tail of ``valverig.physics.simulate`` (the last setpoint held until the
@@ -18,17 +20,16 @@ from __future__ import annotations
 import gc
 import logging
 import os
-import queue
 import socket
 import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-import can
 import numpy as np
 
 from ..bus.codec import Distributor, Mode
@@ -54,9 +55,10 @@ from ..physics.state import M_ALPHA, M_PANN, M_PCAP, M_PN, M_PS, M_TORQUE, NM
 from ..physics.trace_metrics import trace_metrics
 from ..physics.units import BAR, DEG
 from .interlocks import Interlocks
-from .link import RigLink, Sample
-from .loop_timing import LoopTiming
+from .link import Sample
 from .metric_buffer import MetricBuffer
+from .orphans import can_log_prefix
+from .rig import Rig, RigCommand, RigError
 
 log = logging.getLogger(__name__)
 
@@ -68,14 +70,12 @@ WORKER_CHANNELS = (
 _METRIC_CHANNELS = ("time_s", "setpoint_deg", "angle_deg", "torque_ref_nm", "torque_nm",
                     "available_torque_nm")
 _COLS = [TRACE_CHANNELS.index(c) for c in WORKER_CHANNELS]
-LOCKSTEP_TIMEOUT_S = 2.0  # lockstep (tests, scripts): no sample for this long is stale
-LOCKSTEP_MISS_S = 0.25  # lockstep: a sample not here by then was lost (slow ones are waited for)
-MAX_COUNTER_JUMP = 50
-REALTIME_STALE_S = 0.2  # no new sample for this long in real time: stale
-DEPRESSURISE_S = 2.0
-DEPRESSURISED_BAR = 2.0
+_KEEP_COLS = [TRACE_CHANNELS.index(c) for c in _METRIC_CHANNELS]
+_I_T, _I_A, _I_AV = (TRACE_CHANNELS.index(c) for c in ("time_s", "angle_deg",
+                                                         "available_torque_nm"))
 CANCEL_POLL_S = 0.05
-FIRST_SAMPLE_S = 20.0
+MAX_REASON_CHARS = 500
+LOCKSTEP_GC_THRESHOLD = 50_000  # allocations between young-generation collections
 # the largest file one database value holds: SQLite's default SQLITE_MAX_LENGTH (10^9
 # bytes) and PostgreSQL's 1 GB per bytea
 MAX_ARTIFACT_BYTES = 1_000_000_000
@@ -114,6 +114,15 @@ class Outcome:
     safe_command_at: float | None = None
 
 
+def worker_error(err: BaseException, what: str | None = None) -> str:
+    """The abort reason of a run that failed in the worker: ``worker error: <type>: <msg>``
+    (the message's first line, bounded, without NUL, which PostgreSQL text cannot hold)."""
+    text = str(err).splitlines()[0] if str(err) else ""
+    where = f" in {what}" if what else ""
+    reason = f"worker error{where}: {type(err).__name__}: {text}".replace("\x00", "\\0")
+    return reason[:MAX_REASON_CHARS]
+
+
 @dataclass
 class _Watch:
     """Lease renewal and cancel polling off the control loop's path."""
@@ -147,330 +156,352 @@ class _Watch:
                                 str(err).splitlines()[0])
 
 
-class RunExecutor:
-    """Runs snapshots on one rig through ``link``; ``node`` is the simulated rig, if any."""
+@dataclass
+class _Run:
+    """One run's working set: made by the set-up, advanced by the loop, closed by the end
+    phase. Its resources stay None until opened, so the end phase closes what was opened."""
 
-    def __init__(self, link: RigLink, *, pacing: str = "lockstep", node: Any = None,
-                 cancel_check: Any = None, stop: threading.Event | None = None,
-                 scratch_dir: Path | None = None) -> None:
-        if pacing not in ("lockstep", "realtime"):
-            raise ValueError("pacing must be lockstep or realtime")
-        self.link = link
+    run_id: int
+    spec: RunSpec
+    t_wall: float
+    prep: Any = None
+    inter: Interlocks | None = None
+    half: float = 45.0  # half the run [deg]: the rig angle α is the opening angle minus it
+    a_ref: float = 0.0  # the last setpoint as the rig angle α [rad]
+    metrics: np.ndarray = field(default_factory=lambda: np.zeros(NMT))
+    strokes: np.ndarray | None = None
+    loop: np.ndarray = field(default_factory=lambda: np.zeros(NL))
+    block: np.ndarray | None = None
+    n_block: int = 0
+    samples: int = 0
+    avail_model: Any = None
+    rated_torque_nm: float | None = None
+    writer: Any = None
+    can_log: Path | None = None
+    recording: bool = False
+    watch: _Watch | None = None
+    watch_thread: threading.Thread | None = None
+    kept: MetricBuffer | None = None
+    commanded: bool = False  # the rig was set up for this run: it ends depressurised
+    t0_unix: float | None = None
+    status: str = "finished"
+    reason: str | None = None
+
+
+class RunExecutor:
+    """Runs snapshots on one :class:`~valverig.worker.rig.Rig`."""
+
+    def __init__(self, rig: Rig, *, cancel_check: Any = None,
+                 stop: threading.Event | None = None, scratch_dir: Path | None = None,
+                 log_owner: str | None = None) -> None:
+        self.rig = rig
+        self.pacing = rig.pacing
         # the after-run metrics' samples are kept there while a run runs (None: temp dir)
         self.scratch_dir = scratch_dir
-        self.pacing = pacing
-        self.node = node
+        # the worker's id in the CAN log's file name: a log its death leaves behind is then
+        # matched to the run it recorded (valverig.worker.orphans)
+        self.log_owner = log_owner
         self.cancel_check = cancel_check
         self.stop = stop or threading.Event()
-        self.safe_command_at: float | None = None
+        # the positioner setpoint last commanded [deg], held by a safe state outside a loop
+        self.setpoint_deg = 0.0
 
-    # the rig's safe state --------------------------------------------------------------------
-    def command_safe(self, mode: Mode = Mode.SAFE, setpoint_deg: float = 0.0) -> None:
-        """Safe state first (DESIGN.md sec. 4): relief open, valves in float centre, the
+    @property
+    def safe_command_at(self) -> float | None:
+        return self.rig.safe_command_at
+
+    def command_safe(self, setpoint_deg: float | None = None) -> None:
+        """The safe state now (DESIGN.md sec. 4): relief open, valves in float centre, the
         positioner setpoint held."""
-        msg = self.link.codec.command(pressure_ref_bar=0.0, valve_command=0.0,
-                                      positioner_setpoint_deg=setpoint_deg,
-                                      distributor=int(Distributor.FLOAT), mode=int(mode),
-                                      counter=0)
-        try:
-            self.link.send(msg)
-        except Exception as err:
-            log.error("safe-state command failed: %s", err)
-        if self.safe_command_at is None:
-            self.safe_command_at = time.time()
-
-    def _sample_coming(self, expect: int) -> bool:
-        """Lockstep with the simulated node in this process: whether sample ``expect`` is
-        still to come (not made yet, or made and sent) rather than lost on the bus. A thread
-        stalled for a quarter of a second (a long garbage collection, a starved CPU) must
-        not turn into a lost sample: the run would then differ from ``valverig simulate``.
-        Without the node (another process, real hardware), a late sample counts as lost."""
-        node = self.node
-        if node is None or not hasattr(node, "last_made_sample"):
-            return False
-        made = node.last_made_sample
-        if made is None:
-            return True  # nothing made since the run was loaded
-        ahead = (expect - made) & 0xFFFF
-        if 0 < ahead < 0x8000:
-            return True  # not made yet
-        dropped = node.last_dropped_sample
-        return dropped is None or (dropped - expect) & 0xFFFF != 0
-
-    def _wait_sample(self, expect: int, deadline: float | None) -> Sample:
-        """Sample ``expect`` (lockstep) or the newest one by ``deadline`` (realtime)."""
-        q = self.link.samples
-        if self.pacing == "lockstep":
-            # block on the queue: a thread woken by the frame costs ~10 us here, while
-            # polling (even yielding) makes the bus threads wait for the GIL
-            start = time.monotonic()
-            end = start + LOCKSTEP_MISS_S
-            while True:
-                now = time.monotonic()
-                left = end - now
-                if left <= 0:
-                    if self._sample_coming(expect) and now - start < LOCKSTEP_TIMEOUT_S:
-                        end = now + LOCKSTEP_MISS_S  # late, not lost: a lockstep run waits
-                        continue
-                    raise _NoSampleError
-                try:
-                    s = q.get(timeout=left)
-                except queue.Empty:
-                    continue  # late or lost: decided above
-                d = (s.counter - expect) & 0xFFFF
-                if d == 0:
-                    return s
-                if d < 0x8000:
-                    if d <= MAX_COUNTER_JUMP:  # frames before it were lost on the bus
-                        return s
-                    raise AbortError(f"stale measurements: sample counter jumped from {expect} "
-                                     f"to {s.counter}")
-                # an older sample arriving late: already replaced, skip it
-        # realtime: sleep to the deadline, then take the newest sample. Neither spinning nor
-        # yielding before it helps here: measured on this project's 2-vCPU virtual machines
-        # both make it worse (a busy core is throttled by the host; a yielding loop takes
-        # the GIL from the bus threads), while the phase alignment of the deadlines
-        # (:meth:`_phase_to_rig`) keeps the other threads away from the loop's wake-up.
-        assert deadline is not None
-        left = deadline - time.monotonic()
-        if left > 0:
-            time.sleep(left)
-        newest = None
-        while True:
-            try:
-                newest = q.get_nowait()
-            except queue.Empty:
-                break
-        if newest is None:
-            raise _NoSampleError
-        return newest
+        self.rig.safe(self.setpoint_deg if setpoint_deg is None else setpoint_deg)
 
     def execute(self, run_id: int, spec: RunSpec, sink: RunSink, *,
                 criteria: dict | None = None, device_max_torque_nm: float | None = None,
                 record_dir: Path | None = None, device_rated_torque_nm: float | None = None,
                 device_simulated: bool = True) -> Outcome:
-        """Run ``spec`` as run ``run_id``; always ends with the rig in its safe state."""
-        t_wall = time.perf_counter()
-        self.safe_command_at = None
-        prep = prepare(spec)
+        """Run ``spec`` as run ``run_id``; always ends with the rig in its safe state.
+
+        Never raises: whatever fails, in the set-up (:meth:`_setup`, :meth:`_open`), the loop
+        (:meth:`_loop`) or after it (:meth:`_end`: the rest of the trace, the CAN log, the
+        metrics and criteria), ends this run ``aborted`` with the error as its reason, the
+        safe state commanded and the trace so far kept; the worker goes on to its next run."""
+        run = _Run(run_id=run_id, spec=spec, t_wall=time.perf_counter())
+        try:
+            self._setup(run, device_max_torque_nm=device_max_torque_nm,
+                        device_rated_torque_nm=device_rated_torque_nm,
+                        device_simulated=device_simulated)
+            self._open(run, sink, record_dir or self.scratch_dir)
+        except Exception as err:  # the run cannot start; the rig stays as it is, safe
+            log.exception("run %s could not be set up", run_id)
+            self.command_safe(setpoint_deg=self.setpoint_deg)
+            run.status, run.reason = "aborted", worker_error(err)
+        else:
+            self._loop(run)
+        return self._end(run, sink, criteria)
+
+    def _setup(self, run: _Run, *, device_max_torque_nm: float | None,
+               device_rated_torque_nm: float | None, device_simulated: bool) -> None:
+        """The run's model and limits, no I/O: the prepared sequence and controllers (the
+        same :func:`prepare` as offline), the interlocks, the loop's arrays."""
+        spec = run.spec
+        prep = run.prep = prepare(spec)
         p = prep.rec
         tc = float(p["Tc"])
         run_deg = spec.profile.run_deg if spec.profile else 90.0
-        half = 0.5 * run_deg
-        run_rad = float(p["run"])
-        p_arr = np.array([p])
+        run.half = 0.5 * run_deg
         rig = spec.rig
         tau_max = float(np.max(tau_m(np.linspace(-0.5 * run_deg, 0.5 * run_deg, 181) * DEG,
                                      rig.crank_radius_m, rig.pivot_x_m, rig.pivot_y_m)))
-        inter = Interlocks(rig.pressure_limit_bar,
-                           tau_max * rig.cap_area_m2 * rig.pressure_limit_bar * BAR,
-                           device_max_torque_nm, run_deg, prep.max_torque_nm, tc,
-                           source_name="supply" if spec.strategy == "flow_control" else "node")
-        channels = list(WORKER_CHANNELS)
-        units = {c: TRACE_UNITS[c] for c in channels}
-        writer = sink.trace_writer(run_id, channels, units)
-        tmp = self._can_log_file(run_id, record_dir or self.scratch_dir)
-        self.link.drain()
-        self.link.start_recording(tmp)
-        watch = _Watch(sink, run_id, self.cancel_check)
-        wthread = threading.Thread(target=watch.run, name=f"lease-{run_id}", daemon=True)
-        wthread.start()
+        run.inter = Interlocks(rig.pressure_limit_bar,
+                               tau_max * rig.cap_area_m2 * rig.pressure_limit_bar * BAR,
+                               device_max_torque_nm, run_deg, prep.max_torque_nm, tc,
+                               source_name="supply" if spec.strategy == "flow_control"
+                               else "node")
+        new_loop_state(run.loop)
+        run.metrics[MT_MMAX] = prep.max_torque_nm
+        run.metrics[MT_STABLE] = 1.0
+        run.strokes = np.full(prep.seq.n, np.nan)
+        run.block = np.full((max(1, round(0.1 / tc)), len(TRACE_CHANNELS)), np.nan)
+        self.rig.reset_run_stats(tc)  # its loop timing is bounded: endurance runs are long
+        # the available-torque channel, as the offline simulator computes it (same function)
+        run.avail_model = spec.positioner if device_simulated else None
+        run.rated_torque_nm = device_rated_torque_nm
+        run.a_ref = float(p["alpha_c"])
+
+    def _open(self, run: _Run, sink: RunSink, directory: Path | None) -> None:
+        """The run's resources, each kept in ``run`` as soon as it exists (so that
+        :meth:`_end` closes exactly what was opened): the trace writer, the CAN log, the
+        lease watch, the after-run metrics' buffer."""
+        run.writer = sink.trace_writer(run.run_id, list(WORKER_CHANNELS),
+                                       {c: TRACE_UNITS[c] for c in WORKER_CHANNELS})
+        run.can_log = self._can_log_file(run.run_id, directory, self.log_owner)
+        run.recording = self.rig.start_recording(run.can_log)
+        if not run.recording:
+            run.can_log.unlink(missing_ok=True)
+            run.can_log = None
+        run.watch = _Watch(sink, run.run_id, self.cancel_check)
+        run.watch_thread = threading.Thread(target=run.watch.run, name=f"lease-{run.run_id}",
+                                            daemon=True)
+        run.watch_thread.start()
+        # the channels the trace metrics need after the run, on disk (an endurance job
+        # would otherwise grow the worker by 86 MB an hour at 500 Hz)
+        run.kept = MetricBuffer(len(_METRIC_CHANNELS), self.scratch_dir)
+
+    @staticmethod
+    def _flush(run: _Run, nb: int) -> None:
+        """The first ``nb`` rows of the block to the trace writer and the metrics' buffer."""
+        block = run.block
+        assert block is not None and run.kept is not None and run.writer is not None
+        block[:nb, _I_AV] = available_torque_channel(block[:nb, _I_T], block[:nb, _I_A],
+                                                     run.prep.seq, run.avail_model,
+                                                     run.rated_torque_nm)
+        run.kept.append(block[:nb, _KEEP_COLS])
+        run.writer.put({c: block[:nb, j].copy()
+                        for c, j in zip(WORKER_CHANNELS, _COLS, strict=True)})
+
+    def _loop(self, run: _Run) -> None:
+        """The control loop (module doc). Leaves ``run.status`` and ``run.reason`` set; a run
+        that does not finish has had the safe state commanded first."""
+        spec, prep, rig = run.spec, run.prep, self.rig
+        assert run.inter is not None and run.block is not None
+        assert run.strokes is not None and run.watch is not None
+        p = prep.rec
+        half = run.half
+        run_rad = float(p["run"])
+        p_arr = np.array([p])
+        inter, block, watch, writer = run.inter, run.block, run.watch, run.writer
+        metrics, strokes, loop = run.metrics, run.strokes, run.loop
         cs = np.zeros(NC)
         o = np.zeros(NO)
         m = np.zeros(NM)
         io = np.zeros(5)
-        loop = np.zeros(NL)
-        new_loop_state(loop)
-        metrics = np.zeros(NMT)
-        metrics[MT_MMAX] = prep.max_torque_nm
-        metrics[MT_STABLE] = 1.0
-        strokes = np.full(prep.seq.n, np.nan)
-        block = np.full((max(1, round(0.1 / tc)), len(TRACE_CHANNELS)), np.nan)
         n_block = 0
         samples = 0
-        timing = LoopTiming(tc)  # bounded: an endurance run's periods are many
-        # the available-torque channel, as the offline simulator computes it (same function)
-        avail_model = spec.positioner if device_simulated else None
-        i_t, i_a, i_av = (TRACE_CHANNELS.index(c) for c in ("time_s", "angle_deg",
-                                                            "available_torque_nm"))
-        # the channels the trace metrics need after the run, on disk (an endurance job
-        # would otherwise grow the worker by 86 MB an hour at 500 Hz)
-        kept = MetricBuffer(len(_METRIC_CHANNELS), self.scratch_dir)
-        keep_cols = [TRACE_CHANNELS.index(c) for c in _METRIC_CHANNELS]
-
-        def flush(nb: int) -> None:
-            block[:nb, i_av] = available_torque_channel(block[:nb, i_t], block[:nb, i_a],
-                                                        prep.seq, avail_model,
-                                                        device_rated_torque_nm)
-            kept.append(block[:nb, keep_cols])
-            writer.put({c: block[:nb, j].copy() for c, j in zip(channels, _COLS, strict=True)})
-
-        status = "finished"
-        reason: str | None = None
         kinds = prep.seg[0]
-        a_ref = float(p["alpha_c"])
-        self._last_counter = 0
-        self._counter_at = time.monotonic()  # when the sample counter last moved
-        t0_unix: float | None = None
+        a_ref = run.a_ref
         old_switch = sys.getswitchinterval()
         gc_was = gc.isenabled()
+        gc_thresholds = gc.get_threshold()
         try:
             if self.pacing == "realtime":
                 # a thread that wants the GIL waits at most this long for the loop and
                 # vice versa; lockstep keeps the default: a thread woken by a frame then runs
                 # through without being preempted, which is what throughput needs
                 sys.setswitchinterval(0.0001)
-            if self.pacing == "realtime":
                 gc.collect()
                 gc.freeze()
                 gc.disable()
-            if self.node is not None:
-                self.node.load(spec)
-            s0 = self._first(prep)
-            if spec.strategy == "pressure_limitation":
-                s0 = self._precharge(prep, s0)
-            last = s0
-            last_rx = time.monotonic()
-            self._fill(m, s0, run_rad)
-            controller_init(cs, m, p, m[M_TORQUE])
-            t0 = time.monotonic()
-            if self.pacing == "realtime":
-                t0 = self._phase_to_rig(t0, tc)
-            t0_unix = time.time() + (t0 - time.monotonic())
-            self._counter_at = max(t0, time.monotonic())
-            for k in range(prep.n_ctrl):
-                if settled(k, prep.n_seq, loop):
-                    break  # the settle tail after the sequence is over (as offline)
-                deadline = t0 + k * tc
-                try:
-                    s = self._wait_sample(k + 1, deadline)
-                    last_rx = time.monotonic()
-                except _NoSampleError:
-                    # realtime: the rig's clock and ours drift, a period may bring no frame;
-                    # lockstep: the frame was lost on the bus. Go on with the last sample.
-                    s = last
-                    quiet = time.monotonic() - last_rx
-                    if self.pacing == "lockstep" and quiet >= LOCKSTEP_TIMEOUT_S:
-                        raise AbortError("stale measurements: no sample from the rig for "
-                                         f"{quiet * 1e3:.0f} ms") from None
+            else:
+                # the frames of each period are short-lived objects freed by their reference
+                # counts; collecting the young generation every 700 of them cost a lockstep
+                # run 8 % of its time (measured): collect seldom, over the run's own objects
+                gc.freeze()
+                gc.set_threshold(LOCKSTEP_GC_THRESHOLD, *gc_thresholds[1:])
+            run.commanded = True  # from here on the rig may be pressurised: depressurise
+            with rig.armed(run.run_id, seed=spec.options.seed,
+                           setpoint_deg=a_ref / DEG + half,
+                           check=lambda: self._interrupted(watch)) as s0:
                 if self.pacing == "realtime":
-                    timing.tick(time.monotonic())
-                    now = time.monotonic()
-                    if (s.counter - self._last_counter) & 0xFFFF == 0:
-                        # wall time, not periods: a loop catching up after an overrun runs
-                        # many periods at once, each finding the same sample
-                        quiet = now - self._counter_at
-                        if quiet >= REALTIME_STALE_S:
-                            raise AbortError(
-                                "stale measurements: no new sample from the rig for "
-                                f"{quiet * 1e3:.0f} ms (counter {s.counter})")
-                    else:
-                        self._counter_at = now
-                self._last_counter = s.counter
-                last = s
-                self._check_link()
-                io[0], io[1], io[2], io[3], io[4] = (s.angle_deg, s.torque_nm, s.cap_bar,
-                                                     s.annulus_bar, s.source_bar)
-                a_ref = worker_period_rec(k, p_arr, *prep.prof, *prep.seg, io, m, cs, o, loop,
-                                          metrics, strokes, block, n_block)
-                setpoint_deg = angle_out_deg(a_ref, run_rad)
-                self.link.send(self.link.codec.command(
-                    pressure_ref_bar=o[O_PREF] / BAR, valve_command=o[O_I],
-                    positioner_setpoint_deg=setpoint_deg,
-                    distributor=_dist(o[O_DIST]), mode=int(Mode.RUN), counter=k))
-                reason = inter.check(
-                    cap_bar=s.cap_bar, annulus_bar=s.annulus_bar, source_bar=s.source_bar,
-                    torque_nm=s.torque_nm, angle_deg=s.angle_deg,
-                    ramp=kinds[int(loop[0])] == 1 and k < prep.n_seq,
-                    torque_error_nm=o[O_MREF] - o[O_MFEED])
-                if reason:
-                    raise AbortError(reason)
-                n_block += 1
-                samples += 1
-                if n_block == block.shape[0]:
-                    flush(n_block)
-                    n_block = 0
-                    failed = getattr(writer, "error", None)
-                    if failed is not None:  # the trace cannot be kept: stop measuring
-                        raise AbortError(f"trace not stored: {failed}")
-                if watch.cancel.is_set():
-                    raise AbortError("cancelled by the operator", status="cancelled")
-                if self.stop.is_set():
-                    raise AbortError("worker stopped before the run ended")
-                if watch.lost.is_set():
-                    raise AbortError("lease lost: the database no longer lists this worker")
+                    rig.start_clock()
+                if spec.strategy == "pressure_limitation":
+                    self._precharge(prep, s0, watch)
+                self._fill(m, s0, run_rad)
+                controller_init(cs, m, p, m[M_TORQUE])
+                run.t0_unix = time.time()
+                for k in range(prep.n_ctrl):
+                    if settled(k, prep.n_seq, loop):
+                        break  # the settle tail after the sequence is over (as offline)
+                    s = rig.sample()
+                    if k == 0:
+                        run.t0_unix = time.time()  # the sequence's t = 0
+                    io[0], io[1], io[2], io[3], io[4] = (s.angle_deg, s.torque_nm, s.cap_bar,
+                                                         s.annulus_bar, s.source_bar)
+                    a_ref = worker_period_rec(k, p_arr, *prep.prof, *prep.seg, io, m, cs, o,
+                                              loop, metrics, strokes, block, n_block)
+                    rig.command(RigCommand(o[O_PREF] / BAR, o[O_I], angle_out_deg(a_ref, run_rad),
+                                           _dist(o[O_DIST]), Mode.RUN))
+                    reason = inter.check(
+                        cap_bar=s.cap_bar, annulus_bar=s.annulus_bar, source_bar=s.source_bar,
+                        torque_nm=s.torque_nm, angle_deg=s.angle_deg,
+                        ramp=kinds[int(loop[0])] == 1 and k < prep.n_seq,
+                        torque_error_nm=o[O_MREF] - o[O_MFEED])
+                    if reason:
+                        raise AbortError(reason)
+                    n_block += 1
+                    samples += 1
+                    if n_block == block.shape[0]:
+                        self._flush(run, n_block)
+                        n_block = 0
+                        failed = getattr(writer, "error", None)
+                        if failed is not None:  # the trace cannot be kept: stop measuring
+                            raise AbortError(f"trace not stored: {failed}")
+                    self._interrupted(watch)
+                    if watch.lost.is_set():
+                        raise AbortError("lease lost: the database no longer lists this "
+                                         "worker")
         except AbortError as ab:
-            self.command_safe(setpoint_deg=a_ref / DEG + half)
-            status, reason = ab.status, ab.reason
-        except can.CanError as err:  # a command frame could not be sent
-            self.link.bus_error = err
-            self.command_safe(setpoint_deg=a_ref / DEG + half)
-            status, reason = "aborted", f"bus fault: {err}"
+            run.status, run.reason = ab.status, ab.reason
+        except RigError as err:  # the rig's boundary commanded the safe state on the way out
+            run.status, run.reason = "aborted", err.reason
         except Exception as err:
-            self.command_safe(setpoint_deg=a_ref / DEG + half)
-            log.exception("run %s failed", run_id)
-            status, reason = "aborted", f"worker error: {type(err).__name__}: {err}"
+            log.exception("run %s failed", run.run_id)
+            run.status, run.reason = "aborted", worker_error(err)
         finally:
             sys.setswitchinterval(old_switch)
-            if self.pacing == "realtime":
-                if gc_was:
-                    gc.enable()
-                gc.unfreeze()
-        if n_block:
-            flush(n_block)
-        # every run ends with a depressurise phase (pump unloaded, relief vented)
-        log.debug("run %s loop done in %.2f s", run_id, time.perf_counter() - t_wall)
-        depress_csv = self._depressurise(a_ref / DEG + half, status == "finished")
-        log.debug("run %s depressurised at %.2f s", run_id, time.perf_counter() - t_wall)
-        close_strokes(loop, strokes)
+            if self.pacing == "realtime" and gc_was:
+                gc.enable()
+            gc.set_threshold(*gc_thresholds)
+            gc.unfreeze()
+            run.n_block, run.samples, run.a_ref = n_block, samples, a_ref
+            self.setpoint_deg = a_ref / DEG + half
+
+    def _guarded(self, run: _Run, what: str, fn: Callable[[], Any], *,
+                 aborts: bool = True) -> Any:
+        """``fn()`` for one step after the loop. A failure is logged; if ``aborts``, a run
+        that was finishing ends ``aborted`` with the error as its reason and the safe state
+        is commanded again (the steps after this one still run)."""
+        try:
+            return fn()
+        except Exception as err:
+            log.exception("run %s: %s failed", run.run_id, what)
+            if aborts:
+                self.command_safe(setpoint_deg=self.setpoint_deg)
+                if run.status == "finished":
+                    run.status, run.reason = "aborted", worker_error(err, what)
+            return None
+
+    def _end(self, run: _Run, sink: RunSink, criteria: dict | None) -> Outcome:
+        """After the loop, however it ended: the rest of the trace, the depressurise phase,
+        the CAN log, the metrics, the criteria; each step guarded (:meth:`_guarded`)."""
+        prep = run.prep
+        if run.n_block:
+            self._guarded(run, "trace", lambda: self._flush(run, run.n_block))
+        depress_csv = None
+        if run.commanded:
+            # every run ends with a depressurise phase (pump unloaded, relief vented)
+            log.debug("run %s loop done in %.2f s", run.run_id, time.perf_counter() - run.t_wall)
+            depress_csv = self._guarded(run, "depressurise", lambda: self.rig.depressurise(
+                self.setpoint_deg, clean=run.status == "finished"))
+            log.debug("run %s depressurised at %.2f s", run.run_id,
+                      time.perf_counter() - run.t_wall)
+        if run.strokes is not None:
+            self._guarded(run, "strokes", lambda: close_strokes(run.loop, run.strokes))
         writer_error = None
-        try:
-            writer.close(timeout=WRITER_CLOSE_S)
-        except Exception as err:
-            writer_error = err
-        self.link.stop_recording()
-        try:
-            sink.store_artifact(run_id, "depressurise.csv", depress_csv.encode(), "text/csv")
-        except Exception as err:
-            log.error("depressurise phase of run %s not stored: %s", run_id, err)
-        self._store_can_log(sink, run_id, tmp)
+        if run.writer is not None:
+            try:
+                run.writer.close(timeout=WRITER_CLOSE_S)
+            except Exception as err:
+                writer_error = err
+        if run.recording:
+            self._guarded(run, "CAN log", self.rig.stop_recording, aborts=False)
+        if depress_csv is not None:
+            self._guarded(run, "depressurise phase", lambda: sink.store_artifact(
+                run.run_id, "depressurise.csv", depress_csv.encode(), "text/csv"),
+                aborts=False)
+        if run.can_log is not None:
+            self._guarded(run, "CAN log", lambda: self._store_can_log(sink, run.run_id,
+                                                                     run.can_log),
+                          aborts=False)
         # the lease stays renewed until the trace and the CAN log are stored and the metrics
         # computed (an endurance run's take a while: the reaper must not call it lost)
-        met = metrics_from_arrays(metrics, strokes, prep.seq).to_dict()
-        met.pop("time_on_stops_s", None)  # the rig does not see the actuator's stops
+        met = None
         try:
-            if kept.rows:
-                cols = kept.array()
-                met.update(trace_metrics({c: cols[:, j]
-                                          for j, c in enumerate(_METRIC_CHANNELS)}, prep.seq))
-                del cols
+            if prep is not None and run.strokes is not None:
+                met = self._guarded(run, "metrics", lambda: self._metrics(run))
         finally:
-            kept.close()
-            watch.stop.set()
-            wthread.join(timeout=2.0)
+            if run.kept is not None:
+                self._guarded(run, "metric buffer", run.kept.close, aborts=False)
+            if run.watch is not None:
+                run.watch.stop.set()
+            if run.watch_thread is not None:
+                run.watch_thread.join(timeout=2.0)
         results: list[dict] = []
         verd = None
-        if writer_error is not None and status == "finished":
-            status, reason = "aborted", f"trace not stored: {writer_error}"
-        if status == "finished" and criteria:
-            results = evaluate(Criteria.model_validate(criteria), met)
-            verd = verdict(results)
-        stats = timing.stats() if timing.started else None
-        if stats is not None and t0_unix is not None:
-            stats["t0_unix_s"] = t0_unix  # wall time of the sequence's t = 0
-        return Outcome(status, verd, reason, met if samples else None, results, samples, stats,
-                       time.perf_counter() - t_wall, self.safe_command_at)
+        if writer_error is not None and run.status == "finished":
+            run.status, run.reason = "aborted", f"trace not stored: {writer_error}"
+        if run.status == "finished" and criteria and met is not None:
+            scored = self._guarded(run, "criteria", lambda: self._score(criteria, met))
+            if scored is not None:
+                results, verd = scored
+        timing = self.rig.timing
+        stats = timing.stats() if run.prep is not None and timing.started else None
+        if stats is not None and run.t0_unix is not None:
+            stats["t0_unix_s"] = run.t0_unix  # wall time of the sequence's t = 0
+        if run.commanded:
+            link = self.rig.stats.to_dict()
+            stats = {**(stats or {}), "link": link} if stats is not None or any(
+                link.values()) else stats
+        return Outcome(run.status, verd, run.reason, met if run.samples else None, results,
+                       run.samples, stats, time.perf_counter() - run.t_wall,
+                       self.safe_command_at)
 
     @staticmethod
-    def _can_log_file(run_id: int, directory: Path | None) -> Path:
+    def _metrics(run: _Run) -> dict:
+        """The run's metrics: the loop's streamed ones and those of the kept trace channels."""
+        met = metrics_from_arrays(run.metrics, run.strokes, run.prep.seq).to_dict()
+        met.pop("time_on_stops_s", None)  # the rig does not see the actuator's stops
+        if run.kept is not None and run.kept.rows:
+            cols = run.kept.array()
+            met.update(trace_metrics({c: cols[:, j] for j, c in enumerate(_METRIC_CHANNELS)},
+                                     run.prep.seq))
+        return met
+
+    @staticmethod
+    def _score(criteria: dict, met: dict) -> tuple[list[dict], str | None]:
+        results = evaluate(Criteria.model_validate(criteria), met)
+        return results, verdict(results)
+
+    @staticmethod
+    def _can_log_file(run_id: int, directory: Path | None, owner: str | None = None) -> Path:
         """The file the run's CAN log is recorded into: in ``directory`` (created if need
-        be), else, if that cannot be used, in the temp directory."""
+        be), else, if that cannot be used, in the temp directory; named after the run and
+        the worker ``owner`` (:func:`valverig.worker.orphans.can_log_prefix`)."""
         for d in ((directory, None) if directory is not None else (None,)):
             try:
                 if d is not None:
                     Path(d).mkdir(parents=True, exist_ok=True)
-                fd, name = tempfile.mkstemp(prefix=f"valverig-run-{run_id}-", suffix=".blf",
-                                            dir=d)
+                fd, name = tempfile.mkstemp(prefix=can_log_prefix(run_id, owner),
+                                            suffix=".blf", dir=d)
             except OSError as err:
                 if d is None:
                     raise
@@ -511,24 +542,18 @@ class RunExecutor:
         except Exception as err:
             log.error("note on run %s's CAN log not stored either: %s", run_id, err)
 
-    def _phase_to_rig(self, now: float, tc: float) -> float:
-        """The loop's first deadline, half a period after the rig's samples arrive: each
-        period then finds a fresh sample waiting, and the bus and rig threads have done
-        their work for it before the loop wakes (no contention at the loop's deadline)."""
-        end = now + 0.05
-        rx = self.link.last_sample_s
-        while rx <= now - 2 * tc and time.monotonic() < end:  # wait for a current sample
-            time.sleep(tc / 4)
-            rx = self.link.last_sample_s
-        t0 = rx + 0.5 * tc
-        while t0 < time.monotonic() + 0.1 * tc:
-            t0 += tc
-        return t0
+    def _interrupted(self, watch: _Watch) -> None:
+        """Abort on the operator's cancel or the worker's stop (SIGTERM)."""
+        if watch.cancel.is_set():
+            raise AbortError("cancelled by the operator", status="cancelled")
+        if self.stop.is_set():
+            raise AbortError("worker stopped before the run ended")
 
-    def _precharge(self, prep, s0: Sample) -> Sample:
+    def _precharge(self, prep: Any, s0: Sample, watch: _Watch) -> None:
         """Arming (physics.md sec. 8.6): before t = 0 the node is charged to the first
         point's Pstat on the annulus, the positioner held closed; start when within 1 bar.
-        A rig that is already charged (the simulated rig starts so) starts at once."""
+        A rig that is already charged (the simulated rig starts so) starts at once; its
+        last sample is then the loop's first."""
         p = prep.rec
         # Pstat (eq. 4) where the valve is, as the controller will compute it at t = 0
         alpha0 = angle_in_rad(s0.angle_deg, float(p["run"]))
@@ -536,46 +561,17 @@ class RunExecutor:
         target_bar = mref_at(alpha0, 1.0, *prep.prof) / (tau * float(p["A_ann"])) / BAR
         pref_bar = max(target_bar - float(p["Q_pump"] / p["k_rv"]) / BAR, 0.0)
         tol_bar = float(p["revB_tol"]) / BAR
-        setpoint = angle_out_deg(alpha0, float(p["run"]))
+        charge = RigCommand(pref_bar, 0.0, angle_out_deg(alpha0, float(p["run"])),
+                            Distributor.ANNULUS, Mode.RUN)
         end = time.monotonic() + PRECHARGE_S
-        s, k = s0, 0
+        s = self.rig.sample()
         while abs(s.source_bar - target_bar) >= tol_bar:
+            self._interrupted(watch)  # a real rig's charge takes seconds
             if time.monotonic() > end:
                 raise AbortError(f"pre-charge failed: the node reached {s.source_bar:.1f} of "
                                  f"{target_bar:.1f} bar in {PRECHARGE_S:.0f} s")
-            self.link.send(self.link.codec.command(
-                pressure_ref_bar=pref_bar, valve_command=0.0, positioner_setpoint_deg=setpoint,
-                distributor=int(Distributor.ANNULUS), mode=int(Mode.RUN), counter=k))
-            k += 1
-            try:
-                s = self.link.samples.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            if self.pacing == "realtime":
-                time.sleep(float(p["Tc"]))
-        return s
-
-    def _first(self, prep) -> Sample:
-        """The arming sample (counter 0): the rig at rest, pre-charged (physics.md sec. 8.6)."""
-        try:
-            return self._wait_first()
-        except queue.Empty:
-            raise AbortError("stale measurements: the rig sends no samples") from None
-
-    def _wait_first(self) -> Sample:
-        # arming: a real rig answers at once; a simulated one may compile its plant first
-        end = time.monotonic() + FIRST_SAMPLE_S
-        while True:
-            s = self.link.samples.get(timeout=max(0.0, end - time.monotonic()))
-            if s.counter == 0:
-                return s
-
-    def _check_link(self) -> None:
-        hw = self.link.interlock
-        if hw:
-            raise AbortError(hw)
-        if self.link.bus_error is not None:
-            raise AbortError(f"bus fault: {self.link.bus_error}")
+            self.rig.command(charge)
+            s = self.rig.sample()
 
     @staticmethod
     def _fill(m: np.ndarray, s: Sample, run: float) -> None:
@@ -586,47 +582,14 @@ class RunExecutor:
         m[M_PS] = s.source_bar * BAR
         m[M_PN] = s.source_bar * BAR
 
-    def _depressurise(self, setpoint_deg: float, clean: bool) -> str:
-        """Vent the rig: depressurise mode until the pressures are low (or a time limit).
-        Returns the phase's own trace as CSV (it is not part of the sequence's trace)."""
-        end = time.monotonic() + DEPRESSURISE_S
-        t0 = time.monotonic()
-        k = 0
-        mode = Mode.DEPRESSURISE if clean else Mode.SAFE
-        rows = ["time_s,angle_deg,pressure_cap_bar,pressure_annulus_bar,source_pressure_bar"]
-        while time.monotonic() < end:
-            try:
-                self.link.send(self.link.codec.command(
-                    pressure_ref_bar=0.0, valve_command=0.0,
-                    positioner_setpoint_deg=setpoint_deg,
-                    distributor=int(Distributor.FLOAT), mode=int(mode), counter=k))
-            except Exception as err:  # keep trying until the time limit
-                if k == 0:
-                    log.error("depressurise command failed: %s", err)
-            k += 1
-            try:
-                s = self.link.samples.get(timeout=0.05)
-            except queue.Empty:
-                continue
-            rows.append(f"{time.monotonic() - t0:.4f},{s.angle_deg:.4f},{s.cap_bar:.2f},"
-                        f"{s.annulus_bar:.2f},{s.source_bar:.2f}")
-            if max(s.cap_bar, s.annulus_bar, s.source_bar) < DEPRESSURISED_BAR:
-                break
-            if self.pacing == "realtime":
-                time.sleep(0.01)
-        return "\n".join(rows) + "\n"
 
 
-class _NoSampleError(Exception):
-    pass
-
-
-def _dist(v: float) -> int:
+def _dist(v: float) -> Distributor:
     if v > 0.5:
-        return int(Distributor.ANNULUS)
+        return Distributor.ANNULUS
     if v < -0.5:
-        return int(Distributor.CAP)
-    return int(Distributor.FLOAT)
+        return Distributor.CAP
+    return Distributor.FLOAT
 
 
 __all__ = ["WORKER_CHANNELS", "AbortError", "Outcome", "RunExecutor"]
