@@ -12,7 +12,8 @@ from pathlib import Path
 
 HERE = Path(__file__).parent
 SCRIPTS = ["bench_simulation.py", "bench_robustness.py", "bench_campaigns.py", "validation.py",
-           "bench_api.py", "bench_worker.py", "bench_endurance_metrics.py", "load.py",
+           "bench_api.py", "bench_stats.py", "bench_worker.py", "bench_endurance_metrics.py",
+           "load.py", "bench_burst.py", "bench_rig_node.py", "bench_make_run.py",
            "bench_frontend.py"]
 
 

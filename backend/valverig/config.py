@@ -56,6 +56,15 @@ class Settings(BaseSettings):
     login_token_hours: float = Field(
         12.0, gt=0, le=24 * 30, description="lifetime of a token from POST /auth/token"
     )
+    max_unauthenticated_per_address: int = Field(
+        256, ge=1, le=100_000, description="credentials from one client address being checked "
+        "at once (requests sharing a credential share its check; a credential accepted "
+        "before does not count), and sign-ins in flight (429 with Retry-After beyond)"
+    )
+    max_sse_per_address: int = Field(
+        64, ge=1, le=100_000, description="open event streams (/runs/{id}/events, "
+        "/campaigns/{id}/events) per client address (429 with Retry-After beyond)"
+    )
 
     @field_validator("secret_key", "admin_password", "dask_scheduler", "spool_dir",
                      mode="before")

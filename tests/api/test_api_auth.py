@@ -119,6 +119,120 @@ def test_disabled_users_credentials_are_refused(client, anon_client, api_tokens)
     assert login(anon_client, "test-viewer").status_code == 401
 
 
+def _user_ids(admin) -> dict[str, int]:
+    return {u["name"]: u["id"] for u in admin.get("/api/v1/users").json()["items"]}
+
+
+def _update_audit(admin, user_id: int) -> dict:
+    rows = admin.get("/api/v1/audit", params={"action": "update_user", "target_type": "users",
+                                              "target_id": str(user_id)}).json()["items"]
+    return rows[0]["details"]
+
+
+def test_disabling_revokes_the_users_tokens_for_good(client, anon_client, api_tokens):
+    """Issue 14, item 7a: a disabled user's tokens used to be refused only while disabled;
+    re-enabling brought them back."""
+    uid = _user_ids(client)["test-viewer"]
+    extra = client.post("/api/v1/tokens", json={"name": "ci", "user": "test-viewer"}).json()
+    sign_in_token = login(anon_client, "test-viewer").json()["access_token"]
+    r = client.patch(f"/api/v1/users/{uid}", json={"disabled": True})
+    assert r.status_code == 200, r.text
+    assert _update_audit(client, uid)["revoked"] == {"api_tokens": 2, "login_tokens": 1,
+                                                     "sessions": 0}
+    r = client.patch(f"/api/v1/users/{uid}", json={"disabled": False, "keep_tokens": True,
+                                                   "password": "a new secret 0"})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "keep_tokens"]
+    assert client.patch(f"/api/v1/users/{uid}", json={"disabled": False}).status_code == 200
+    for token in (api_tokens["viewer"], extra["token"], sign_in_token):
+        assert anon_client.get(ME, headers=bearer(token)).status_code == 401
+    listed = client.get("/api/v1/tokens", params={"user": "test-viewer",
+                                                  "include_inactive": True}).json()["items"]
+    assert listed and all(t["revoked_at"] and not t["active"] for t in listed)
+    # the user signs in again and gets new credentials; only those work
+    assert anon_client.get(ME, headers=bearer(login(anon_client, "test-viewer").json()[
+        "access_token"])).status_code == 200
+
+
+def test_reenabling_revokes_tokens_left_active_by_an_older_disabling(client, anon_client, db,
+                                                                     api_tokens):
+    from sqlalchemy import text
+
+    with db.engine.begin() as conn:  # disabled before the rule: its token was never revoked
+        conn.execute(text("UPDATE users SET disabled = true WHERE name = 'test-viewer'"))
+    uid = _user_ids(client)["test-viewer"]
+    assert client.patch(f"/api/v1/users/{uid}", json={"disabled": False}).status_code == 200
+    assert _update_audit(client, uid)["revoked"]["api_tokens"] == 1
+    assert anon_client.get(ME, headers=bearer(api_tokens["viewer"])).status_code == 401
+
+
+def test_a_password_reset_revokes_the_users_api_tokens(client, anon_client, api_tokens):
+    """Item 7b: by default; ``keep_tokens: true`` keeps them (the user is signed out all the
+    same)."""
+    ids = _user_ids(client)
+    sign_in_token = login(anon_client, "test-technician").json()["access_token"]
+    r = client.patch(f"/api/v1/users/{ids['test-technician']}",
+                     json={"password": "a new secret 1"})
+    assert r.status_code == 200, r.text
+    assert anon_client.get(ME, headers=bearer(api_tokens["technician"])).status_code == 401
+    assert anon_client.get(ME, headers=bearer(sign_in_token)).status_code == 401
+    details = _update_audit(client, ids["test-technician"])
+    assert details["password"] == "changed" and "a new secret 1" not in str(details)
+    assert details["revoked"] == {"api_tokens": 1, "login_tokens": 1, "sessions": 0}
+
+    browser = make_client(client.app, base_url="https://testserver")
+    sign_in(browser, "test-viewer")
+    r = client.patch(f"/api/v1/users/{ids['test-viewer']}",
+                     json={"password": "a new secret 2", "keep_tokens": True})
+    assert r.status_code == 200, r.text
+    assert anon_client.get(ME, headers=bearer(api_tokens["viewer"])).status_code == 200
+    assert browser.get(ME).status_code == 401
+    details = _update_audit(client, ids["test-viewer"])
+    assert details["keep_tokens"] is True
+    assert details["revoked"] == {"api_tokens": 0, "login_tokens": 0, "sessions": 1}
+
+
+@pytest.mark.parametrize(("body", "reason"), [
+    ({"keep_tokens": True}, "only for a new password"),
+    ({"keep_tokens": True, "role": "viewer"}, "only for a new password"),
+    ({"keep_tokens": True, "disabled": True, "password": "a new secret 3"},
+     "disabling a user revokes all their tokens")])
+def test_keep_tokens_goes_only_with_a_new_password(client, api_tokens, body, reason):
+    uid = _user_ids(client)["test-viewer"]
+    r = client.patch(f"/api/v1/users/{uid}", json=body)
+    assert r.status_code == 422, r.text
+    d = r.json()["detail"][0]
+    assert d["loc"] == ["body", "keep_tokens"] and d["type"] == "value_error"
+    assert reason in d["msg"]
+    user = client.get(f"/api/v1/users/{uid}").json()
+    assert user["disabled"] is False and user["role"] == "viewer"
+    assert client.patch(f"/api/v1/users/{uid}", json={"keep_tokens": False}).status_code == 200
+
+
+def test_changing_your_own_password_keeps_only_this_credential(client, anon_client,
+                                                                api_tokens):
+    """An admin's own new password: the token that sends the request keeps working (the
+    change must not cut itself off); every other token and session of theirs is revoked."""
+    me = client.get(ME).json()["id"]
+    other = client.post("/api/v1/tokens", json={"name": "script"}).json()["token"]
+    browser = make_client(client.app, base_url="https://testserver")
+    sign_in(browser, "test-admin")
+    r = client.patch(f"/api/v1/users/{me}", json={"password": "a new secret 4"})
+    assert r.status_code == 200, r.text
+    assert client.get(ME).status_code == 200
+    assert anon_client.get(ME, headers=bearer(other)).status_code == 401
+    assert browser.get(ME).status_code == 401
+    assert _update_audit(client, me)["revoked"] == {"api_tokens": 1, "login_tokens": 0,
+                                                    "sessions": 1}
+    # from a browser session: that session stays, the bearer token goes
+    csrf = browser.post(SESSION, json={"username": "test-admin",
+                                       "password": "a new secret 4"}).json()["csrf_token"]
+    r = browser.patch(f"/api/v1/users/{me}", json={"password": "a new secret 5"},
+                      headers={"X-CSRF-Token": csrf})
+    assert r.status_code == 200, r.text
+    assert browser.get(ME).status_code == 200
+    assert client.get(ME).status_code == 401
+
+
 def test_a_demoted_users_tokens_are_demoted(client, technician_client):
     uid = {u["name"]: u["id"] for u in client.get("/api/v1/users").json()["items"]}
     client.patch(f"/api/v1/users/{uid['test-technician']}", json={"role": "viewer"})
@@ -226,8 +340,9 @@ def test_login_throttling(app, api_tokens, clock):
     assert r.status_code == 429
     assert r.headers["retry-after"] == "1"
     assert r.json()["detail"][0]["type"] == "throttled"
-    # the user is throttled from everywhere, even with the right password...
-    assert login(other_place, "test-viewer").status_code == 429
+    # the name is throttled from that address only: elsewhere, the right password gets in
+    # (issue 14: failures from one address must not lock the owner out from everywhere)...
+    assert login(other_place, "test-viewer").status_code == 200
     # ...and other users are not, from that address either (colleagues behind one NAT)
     assert login(attacker, "test-technician").status_code == 200
     assert login(other_place, "test-technician").status_code == 200
@@ -280,6 +395,103 @@ def test_browser_sign_in_is_throttled_too(app, api_tokens, clock):
                       ).status_code == 401
     r = b.post(SESSION, json={"username": "test-admin", "password": TEST_PASSWORD})
     assert r.status_code == 429 and int(r.headers["retry-after"]) >= 1
+
+
+def _throttled_rows(admin) -> list[dict]:
+    page = admin.get("/api/v1/audit", params={"action": "sign_in_throttled", "limit": 500})
+    assert page.status_code == 200, page.text
+    return page.json()["items"]
+
+
+def test_guessing_from_one_address_never_locks_the_owner_out(app, client, api_tokens, clock):
+    """Issue 14, item 3: one wrong password sent each time Retry-After expired used to keep
+    the admin out from every other address. Thirty simulated minutes of that (twice the
+    15-minute window, so the attack is in its steady state): the owner, signing in from an
+    address that has not failed right after each of the attacker's failures, always gets in,
+    and the attacker's address stays throttled."""
+    attacker = make_client(app, client=("203.0.113.66", 40000))
+    owner = make_client(app, client=("10.1.2.3", 1234))
+    admin_id = client.get(ME).json()["id"]
+    end = clock.now + 2 * throttle.WINDOW
+    failures, waits = 0, []
+    while clock.now < end:
+        r = login(attacker, "test-admin", "wrong guess")
+        if r.status_code == 429:  # the attacker waits exactly as long as it is told
+            waits.append(int(r.headers["retry-after"]))
+            clock.advance(seconds=waits[-1])
+            continue
+        assert r.status_code == 401, r.text
+        failures += 1
+        assert login(owner, "test-admin").status_code == 200
+    assert failures >= 60 and len(waits) == failures - throttle.FREE_ATTEMPTS + 1
+    # the attacker's own address stays throttled at the cap, even for the right password
+    assert waits[-1] == 30
+    assert login(attacker, "test-admin", "wrong guess").status_code == 401
+    r = login(attacker, "test-admin")
+    assert r.status_code == 429 and r.headers["retry-after"] == "30"
+    # every refusal is in the audit trail: the name tried, where from, the wait; no password
+    rows = _throttled_rows(client)
+    assert [r["details"]["retry_after_s"] for r in reversed(rows)] == [*waits, 30]
+    newest = rows[0]
+    assert newest["actor"] == "(anonymous)" and newest["via"] == "anonymous"
+    assert newest["user_id"] is None and newest["client_address"] == "203.0.113.66"
+    assert newest["target_type"] == "users" and newest["target_id"] == str(admin_id)
+    assert newest["details"] == {"method": "POST", "path": TOKEN, "username": "test-admin",
+                                 "retry_after_s": 30, "rules": ["user_address"]}
+    assert "wrong guess" not in str(rows) and TEST_PASSWORD not in str(rows)
+
+
+def test_a_name_guessed_from_many_addresses_slows_down_for_seconds(app, client, api_tokens,
+                                                                    clock):
+    """The per-name count over all addresses: each address that has failed waits a few
+    seconds (never minutes); an address that has not failed is never held back."""
+    owner = make_client(app, client=("10.1.2.3", 1234))
+    owner_browser = make_client(app, base_url="https://testserver", client=("10.1.2.3", 1234))
+    assert login(owner, "test-viewer", "typo").status_code == 401
+    bots = [make_client(app, client=(f"198.18.0.{i}", 40000)) for i in range(1, 9)]
+    for bot in bots:  # one free guess per fresh address
+        assert login(bot, "test-viewer", "guess").status_code == 401
+    r = login(bots[0], "test-viewer", "guess")
+    assert r.status_code == 429 and r.headers["retry-after"] == "4"
+    assert throttle.USER_MAX_DELAY_S == 4
+    fresh = make_client(app, client=("192.0.2.201", 1))
+    assert login(fresh, "test-viewer", "guess").status_code == 401
+    # the owner's address has failed (the typo): it waits seconds, then gets in
+    r = owner_browser.post(SESSION, json={"username": "test-viewer", "password": TEST_PASSWORD})
+    assert r.status_code == 429 and r.headers["retry-after"] == "4"
+    clock.advance(seconds=4)
+    assert login(owner, "test-viewer").status_code == 200
+    # the guessing goes on: the addresses that have failed are held back again...
+    clock.advance(seconds=1)
+    for bot in bots[:throttle.FREE_ATTEMPTS]:
+        assert login(bot, "test-viewer", "guess").status_code == 401
+    r = login(bots[-1], "test-viewer", "guess")
+    assert r.status_code == 429 and r.headers["retry-after"] == "1"
+    # ...and an address that has not failed is not: the right password gets in at once
+    assert login(make_client(app, client=("192.0.2.202", 1)), "test-viewer").status_code == 200
+    rows = _throttled_rows(client)
+    assert [(r["client_address"], r["details"]["path"], r["details"]["rules"])
+            for r in reversed(rows)] == [("198.18.0.1", TOKEN, ["user"]),
+                                         ("10.1.2.3", SESSION, ["user"]),
+                                         ("198.18.0.8", TOKEN, ["user"])]
+    # other names are not slowed down at all, not even from the bots' addresses
+    assert login(bots[1], "test-technician").status_code == 200
+
+
+def test_a_success_elsewhere_does_not_wash_the_attackers_count(app, api_tokens, clock):
+    attacker = make_client(app, client=("203.0.113.67", 40000))
+    owner = make_client(app, client=("10.1.2.4", 1234))
+    for _ in range(throttle.FREE_ATTEMPTS):
+        assert login(attacker, "test-technician", "guess").status_code == 401
+    assert login(owner, "test-technician").status_code == 200
+    r = login(attacker, "test-technician", "guess")
+    assert r.status_code == 429 and r.headers["retry-after"] == "1"
+    # the owner's success from the attacker's own address would reset it: that needs the
+    # password
+    clock.advance(seconds=1)
+    assert login(attacker, "test-technician").status_code == 200
+    assert login(attacker, "test-technician", "guess").status_code == 401
+    assert login(attacker, "test-technician", "guess").status_code == 401
 
 
 # --- secrets stay secret ---------------------------------------------------------------------

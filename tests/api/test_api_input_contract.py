@@ -396,36 +396,40 @@ def test_every_write_checks_the_role_before_the_body(app, anon_client, viewer_cl
     assert checked >= 15
 
 
-def test_the_access_check_shares_the_request_transaction(app, client, anon_client,
-                                                         technician_client):
-    """At most one transaction per request: the role check runs in the route's own session
-    (README: one transaction per request); without credentials, none at all."""
-    engine = app.state.engine
-    begins: list[int] = []
-
-    def on_begin(_conn: Any) -> None:
-        begins.append(1)
+def test_a_request_has_one_transaction_for_its_work_and_one_short_lookup(app, client,
+                                                                        anon_client,
+                                                                        technician_client):
+    """One transaction per request for its work, on the routes' pool, opened only once the
+    request is admitted (a refused one opens none); its credential is looked up in a short
+    transaction of its own on the credential pool (api.admission); without credentials,
+    neither."""
+    engines = {"routes": app.state.engine, "credentials": app.state.auth_engine}
+    begins: dict[str, list[int]] = {k: [] for k in engines}
+    listeners = {k: (lambda _conn, k=k: begins[k].append(1)) for k in engines}
 
     client.get("/api/v1/devices")  # a token's first use may record its last use: not counted
     technician_client.get("/api/v1/devices")
-    event.listen(engine, "begin", on_begin)
+    for k, engine in engines.items():
+        event.listen(engine, "begin", listeners[k])
     try:
-        def count(c: Any, method: str, path: str, **kw: Any) -> int:
-            begins.clear()
+        def count(c: Any, method: str, path: str, **kw: Any) -> tuple[int, int]:
+            for b in begins.values():
+                b.clear()
             c.request(method, path, **kw)
-            return len(begins)
+            return len(begins["routes"]), len(begins["credentials"])
 
-        assert count(client, "GET", "/api/v1/devices") == 1
-        assert count(client, "GET", "/api/v1/runs?bogus=1") == 1
+        assert count(client, "GET", "/api/v1/devices") == (1, 1)
+        assert count(client, "GET", "/api/v1/runs?bogus=1") == (0, 1)
         assert count(technician_client, "POST", "/api/v1/devices",
-                     json=device_body(serial="TX-1")) == 1
+                     json=device_body(serial="TX-1")) == (1, 1)
         assert count(technician_client, "POST", "/api/v1/devices", content=b"{bad",
-                     headers=JSON) == 1
+                     headers=JSON) in ((0, 1), (1, 1))
         assert count(anon_client, "POST", "/api/v1/devices", content=b"{bad",
-                     headers=JSON) == 0
-        assert count(anon_client, "GET", "/api/v1/devices") == 0
+                     headers=JSON) == (0, 0)
+        assert count(anon_client, "GET", "/api/v1/devices") == (0, 0)
     finally:
-        event.remove(engine, "begin", on_begin)
+        for k, engine in engines.items():
+            event.remove(engine, "begin", listeners[k])
     assert client.get("/api/v1/devices", params={"include_retired": "true"}).json()[
         "total"] == 2
 

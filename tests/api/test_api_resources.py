@@ -79,7 +79,13 @@ def test_retired_device_hidden_and_not_usable_for_new_jobs(client):
 
 
 def test_demo_job(client):
-    job = client.get(J).json()["items"][0]
+    listed = client.get(J).json()["items"][0]
+    # a list item carries the sequence's stored summary, not its steps (issue 14)
+    assert "sequence" not in listed
+    assert listed["sequence_summary"] == {"steps": 1, "segments": 4,
+                                          "duration_s": listed["sequence_duration_s"]}
+    job = client.get(f"{J}/{listed['id']}").json()
+    assert {k: v for k, v in job.items() if k != "sequence"} == listed
     assert job["strategy"] == "pressure_limitation"
     assert job["sequence"] == [{"type": "stroke", "speed_deg_s": job["sequence"][0]["speed_deg_s"],
                                 "start_hold_s": 1.0, "open_hold_s": 2.0}]

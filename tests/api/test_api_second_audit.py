@@ -85,3 +85,16 @@ def test_query_parameters_are_named_as_query_parameters(client):
     r = client.post(f"{P}/import", params={"name": "paper-nominal"}, content=csv,
                     headers={"content-type": "text/csv"})
     assert r.status_code == 409 and r.json()["detail"][0]["loc"] == ["query", "name"]
+
+
+@pytest.mark.parametrize("name", ["../../etc/passwd", "a/b\\c", "..\\..\\boot.ini"])
+def test_a_download_name_never_names_a_directory(client, name):
+    """Issue 14, item 8: ``/`` was kept in the plain ``filename=`` (``\\`` was replaced)."""
+    r = client.post(P, json=profile_body(name=name))
+    assert r.status_code == 201, r.text
+    disposition = client.get(f"{P}/{r.json()['id']}/csv").headers["content-disposition"]
+    plain = disposition.split('filename="')[1].split('"')[0]
+    extended = unquote(disposition.split("filename*=UTF-8''")[1])
+    for shown in (plain, extended):
+        assert "/" not in shown and "\\" not in shown, disposition
+    assert extended == name.replace("/", "_").replace("\\", "_") + "-v1.csv"

@@ -19,7 +19,8 @@ from valverig.db.models import utcnow
 from valverig.db.session import make_engine, make_sessionmaker
 from valverig.version import SOFTWARE_VERSION
 
-from . import errors
+from . import admission, errors
+from .event_hub import Hubs
 from .frontend import mount_frontend
 from .middleware import BodySizeLimitMiddleware
 from .routes import (
@@ -34,6 +35,7 @@ from .routes import (
     rigs,
     run_data,
     runs,
+    stats,
     tokens,
     users,
 )
@@ -42,6 +44,10 @@ from .security_headers import SecurityHeadersMiddleware
 
 API_PREFIX = "/api/v1"
 SERVICE_CONNECTIONS = 20
+POOL_TIMEOUT_S = 5.0
+# a read's record of a token's use waits this long for SQLite's write lock, then is left
+# for a later request (api.security._touch_now)
+AUTH_BUSY_TIMEOUT_MS = 200
 log = logging.getLogger("valverig.api")
 
 
@@ -60,13 +66,22 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     migrated (``valverig db upgrade``; ``valverig serve`` does it)."""
     settings = settings or get_settings()
     # sync routes run on AnyIO's thread pool (40 threads): the pool keeps a connection
-    # for each busy thread instead of reconnecting under a burst of requests
-    engine = make_engine(settings.database_url, connections=SERVICE_CONNECTIONS)
+    # for each busy thread instead of reconnecting under a burst of requests. At most
+    # admission.ROUTE_SLOTS requests hold one at once, so a checkout never waits long; if
+    # one does, the request gets a 503 (POOL_TIMEOUT_S), never a 500
+    engine = make_engine(settings.database_url, connections=SERVICE_CONNECTIONS,
+                         pool_timeout=POOL_TIMEOUT_S)
+    # credentials are looked up on a pool of their own (api.admission): a burst of requests
+    # without a valid credential never waits for, or takes, the routes' connections
+    auth_engine = make_engine(settings.database_url, connections=admission.AUTH_CONNECTIONS,
+                              max_overflow=0, pool_timeout=POOL_TIMEOUT_S,
+                              busy_timeout_ms=AUTH_BUSY_TIMEOUT_MS)
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         yield
         engine.dispose()
+        auth_engine.dispose()
 
     app = ValverigAPI(
         title="valverig",
@@ -82,11 +97,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.engine = engine
     app.state.sessionmaker = make_sessionmaker(engine)
+    app.state.auth_engine = auth_engine
+    app.state.auth_sessionmaker = make_sessionmaker(auth_engine)
+    app.state.admission = admission.Admission(
+        unauthenticated_per_address=settings.max_unauthenticated_per_address,
+        sse_per_address=settings.max_sse_per_address)
+    app.state.event_hubs = Hubs()
     # the time that decides token expiry and login throttling (tests replace it)
     app.state.clock = utcnow
     errors.install(app)
     for module in (health, auth, tokens, users, audit, profiles, devices, jobs, rigs, runs,
-                   campaigns):
+                   campaigns, stats):
         app.include_router(module.router, prefix=API_PREFIX)
     app.include_router(run_data.router, prefix=API_PREFIX)
     app.include_router(exports.router, prefix=API_PREFIX)

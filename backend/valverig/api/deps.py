@@ -12,6 +12,7 @@ from sqlalchemy.orm import Session
 
 from valverig.api.schemas.common import MAX_ID, MAX_OFFSET
 from valverig.config import Settings
+from valverig.db import accounts
 from valverig.db.errors import InvalidError
 from valverig.db.session import begin_write
 from valverig.physics.errors import Issue
@@ -34,9 +35,8 @@ class _RequestSession:
 
 def request_session(request: Request) -> Session:
     """The request's one session, opened on first use: a write's transaction takes the write
-    lock up front (``begin_write``). The access check opens it before the body is parsed
-    (api.security.authorize_before_body) and :func:`get_session` takes it over, so checking
-    the role and doing the work share one transaction."""
+    lock up front (``begin_write``). The credential check has a session of its own (on the
+    credential pool, api.security); this one is opened only for an admitted request."""
     holder: _RequestSession | None = request.scope.get(SESSION_KEY)
     if holder is None:
         session: Session = request.app.state.sessionmaker()
@@ -64,6 +64,9 @@ def get_session(request: Request) -> Iterator[Session]:
     request.scope[SESSION_KEY].adopted = True
     try:
         yield session
+        touch = getattr(request.state, "touch_token", None)
+        if touch is not None:  # the token's first use in a while (api.security._lookup)
+            accounts.touch_token(session, touch[0], now=touch[1])
         # the write's audit row (see api.audit_trail) commits with the write itself
         write_pending(request, session)
         session.commit()

@@ -15,6 +15,7 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
 from sqlalchemy.exc import DataError, IntegrityError, OperationalError
+from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
@@ -159,10 +160,22 @@ async def _data_error(_request: Request, exc: Exception) -> JSONResponse:
                                  "type": "invalid_data"}])
 
 
+RETRY_AFTER = {"Retry-After": "1"}
+
+
 async def _operational_error(_request: Request, exc: Exception) -> JSONResponse:
     log.error("database error: %s", exc)
     return error_response(503, [{"loc": [], "msg": "the database is unavailable or busy; "
-                                 "retry later", "type": "database_unavailable"}])
+                                 "retry later", "type": "database_unavailable"}],
+                          headers=RETRY_AFTER)
+
+
+async def _pool_timeout(_request: Request, exc: Exception) -> JSONResponse:
+    # every connection of the pool in use for POOL_TIMEOUT_S: saturated, not broken
+    log.warning("database connection pool exhausted: %s", str(exc).splitlines()[0])
+    return error_response(503, [{"loc": [], "msg": "the service is busy (no database "
+                                 "connection free); retry later", "type": "service_busy"}],
+                          headers=RETRY_AFTER)
 
 
 async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
@@ -179,4 +192,5 @@ def install(app: FastAPI) -> None:
     app.add_exception_handler(IntegrityError, _integrity_error)
     app.add_exception_handler(DataError, _data_error)
     app.add_exception_handler(OperationalError, _operational_error)
+    app.add_exception_handler(PoolTimeoutError, _pool_timeout)
     app.add_exception_handler(Exception, _unexpected)

@@ -7,13 +7,16 @@ In this order, before the body is parsed:
    body without Content-Length);
 2. the declared role is checked (:func:`valverig.api.security.authorize_before_body`): 401
    without valid credentials, 403 below the role, so neither a malformed body nor an id
-   tells an unauthorised client anything;
+   tells an unauthorised client anything; a sign-in (a public write) instead takes one of
+   its address's unauthenticated slots and a sign-in slot (:mod:`valverig.api.admission`);
 3. the query string and the path: an unknown query parameter (the accepted ones are the
    route's declared query parameters) and a NUL character in any query or path parameter
    are refused (422 naming ``["query", name]`` / ``["path", name]``);
-4. FastAPI parses the JSON body with NaN and infinities refused, an over-long number or
+4. the route runs within the admission limit of requests using the database (503 with
+   ``Retry-After`` after a bounded wait);
+5. FastAPI parses the JSON body with NaN and infinities refused, an over-long number or
    too deep a nesting a 422 too (never a generic 400);
-5. the JSON body is validated in pydantic's *strict JSON mode*: a number must be a JSON
+6. the JSON body is validated in pydantic's *strict JSON mode*: a number must be a JSON
    number (``"7000"`` is refused), an integer field refuses ``true`` and ``1.0``; what JSON
    naturally carries stays accepted (an integer for a float field, ISO 8601 text for dates
    and times, strings for enumerations). Query parameters and form fields stay lax: they are
@@ -37,6 +40,7 @@ from starlette.concurrency import run_in_threadpool
 
 from valverig.db.errors import TooLargeError
 
+from .audit_trail import client_address
 from .deps import READ_METHODS, unadopted_session
 from .middleware import BodyTooLargeError
 from .security import authorize_before_body, dependant_access
@@ -225,12 +229,21 @@ class StrictJSONRoute(APIRoute):
 
         async def strict_handler(request: Request) -> Response:
             req = StrictJSONRequest(request.scope, request.receive)
+            admission = req.app.state.admission
             try:
                 if req.method not in READ_METHODS:
                     await _read_body(req)
+                if access == "public" and req.method not in READ_METHODS:
+                    # a sign-in: unauthenticated, and its password hash costs CPU
+                    with admission.unauthenticated.slot(client_address(req) or "unknown"):
+                        async with admission.sign_ins.slot():
+                            check_query_and_path(req, accepted, operation)
+                            async with admission.routes.slot():
+                                return await handler(req)
                 await authorize_before_body(req, access)
                 check_query_and_path(req, accepted, operation)
-                return await handler(req)
+                async with admission.routes.slot():
+                    return await handler(req)
             finally:
                 # a session the access check opened that no dependency took over (the
                 # request failed before): rolled back and closed, off the event loop

@@ -16,22 +16,29 @@ lock an operation, never open it. The role check itself runs before the route's 
 parameters are read (:func:`authorize_before_body`, called by the route class
 ``api.routing.StrictJSONRoute``), so a 401/403 comes before any 422 or 404: neither a
 malformed body nor an id tells an unauthorised client anything. A browser's write (any
-method but GET/HEAD/OPTIONS) must echo the session's CSRF token in ``X-CSRF-Token``; a bearer
-token needs none (browsers never attach it on their own).
+method but GET/HEAD/OPTIONS) must echo the session's CSRF token in ``X-CSRF-Token`` and come
+from a page of this service's origin (``Origin``); a bearer token needs neither (browsers
+never attach it on their own).
+
+Credentials are looked up within the admission limits of :mod:`valverig.api.admission`: on
+a connection pool of their own, a few at a time, a refused credential remembered so that
+repeating it costs no lookup.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from dataclasses import dataclass
 from datetime import datetime
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
+from urllib.parse import urlsplit
 
 from fastapi import Depends, Request, Response
 from fastapi.dependencies.models import Dependant
 from fastapi.params import Depends as DependsParam
 from fastapi.routing import APIRoute
 from fastapi.security import APIKeyCookie, OAuth2PasswordBearer
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
@@ -41,12 +48,11 @@ from valverig.auth.roles import RANK, ROLES, Role, at_least
 from valverig.config import is_loopback
 from valverig.db import accounts
 from valverig.db.errors import ForbiddenError, UnauthorizedError
-from valverig.db.session import transaction
 from valverig.physics.errors import Issue
 
 from . import audit_trail
-from .audit_trail import request_now
-from .deps import READ_METHODS, SessionDep, request_session
+from .audit_trail import client_address, request_now
+from .deps import READ_METHODS, SessionDep
 
 log = logging.getLogger("valverig.api.security")
 
@@ -72,21 +78,15 @@ def _unauthenticated(msg: str, *, type_: str = "not_authenticated",
     return err
 
 
-def authenticate(request: Request,
-                 session: Session | Callable[[], Session] | None = None) -> Principal:
-    """The request's principal (once per request), or UnauthorizedError/ForbiddenError.
+@dataclass(frozen=True)
+class _Credential:
+    kind: Literal["token", "session"]
+    value: str
+    digest: str
 
-    ``session``: the request's own session (the role check shares it with the route, so a
-    request opens one transaction, not two), or a function that opens it when it is first
-    needed (a request without any credentials is refused without touching the database);
-    without it a short one of its own."""
-    cached: Principal | None = getattr(request.state, "principal", None)
-    if cached is not None:
-        return cached
-    if session is None:
-        with request.app.state.sessionmaker() as own:
-            return authenticate(request, own)
-    now = request_now(request)
+
+def _credential(request: Request) -> _Credential:
+    """The request's credential, read from its headers (no database); 401 without one."""
     header = request.headers.get("authorization")
     if header is not None:
         scheme, _, value = header.partition(" ")
@@ -94,42 +94,174 @@ def authenticate(request: Request,
         if scheme.lower() != "bearer" or not value:
             raise _unauthenticated("send the credentials as Authorization: Bearer <token>",
                                    error="invalid_request")
-    elif not request.cookies.get(SESSION_COOKIE):
+        return _Credential("token", value, credentials.digest(value))
+    cookie = request.cookies.get(SESSION_COOKIE)
+    if not cookie:
         raise _unauthenticated("not authenticated: send Authorization: Bearer <token> "
                                "or sign in (POST /api/v1/auth/session)")
-    if callable(session):  # credentials to look up: now the session is needed
-        session = session()
-    if header is not None:
-        found = accounts.principal_for_token(session, value, now=now)
-        if found is None:
-            raise _unauthenticated("the token is unknown, revoked or expired",
-                                   type_="invalid_token", error="invalid_token")
-        principal, due = found
-        if due and principal.token_id is not None:
-            if request.method in READ_METHODS:
-                # the request's own transaction only reads: the touch commits on its own
-                with transaction(request.app.state.sessionmaker) as s:
-                    accounts.touch_token(s, principal.token_id, now=now)
-            else:
-                # a write already holds the write lock (SQLite): a second transaction would
-                # wait for it; the touch commits with the write
-                accounts.touch_token(session, principal.token_id, now=now)
-    else:
-        cookie = request.cookies[SESSION_COOKIE]
-        check = accounts.principal_for_session(session, cookie, now=now)
+    return _Credential("session", cookie, credentials.digest(cookie))
+
+
+def _refused(cred: _Credential) -> UnauthorizedError:
+    if cred.kind == "token":
+        return _unauthenticated("the token is unknown, revoked or expired",
+                                type_="invalid_token", error="invalid_token")
+    return _unauthenticated("the session is unknown, signed out or expired; sign in again",
+                            type_="invalid_session")
+
+
+def _own_origin_hosts(request: Request) -> set[str]:
+    hosts = {h for h in (request.headers.get("host"),) if h}
+    server = request.scope.get("server")
+    if server:
+        hosts.add(f"{server[0]}:{server[1]}")
+    return {h.lower() for h in hosts}
+
+
+def check_origin(request: Request) -> None:
+    """A write with the session cookie from a page of another origin is refused (403),
+    beside the CSRF token: a browser names the page's origin in ``Origin``. Allowed: no
+    ``Origin`` (not a cross-origin browser request), this service's own origin, and the
+    origins of ``VALVERIG_CORS_ORIGINS``."""
+    origin = request.headers.get("origin")
+    if origin is None:
+        return
+    allowed = set(getattr(request.app.state.settings, "cors_origins", None) or [])
+    if origin in allowed:
+        return
+    parsed = urlsplit(origin) if origin != "null" else None
+    if parsed is not None and parsed.scheme in ("http", "https") and \
+            parsed.netloc.lower() in _own_origin_hosts(request):
+        return
+    raise ForbiddenError([Issue(("Origin",), f"a write with the session cookie from the "
+                                f"origin {origin!r} is refused: only this service's own pages "
+                                "(or VALVERIG_CORS_ORIGINS) may write with it")],
+                         where="header", type="foreign_origin")
+
+
+@dataclass(frozen=True)
+class _Found:
+    """What the database says of a credential: its principal (None: refused), whether a
+    token's last use is due for recording, and a session's CSRF digest."""
+
+    principal: Principal | None
+    due: bool = False
+    csrf_hash: str | None = None
+
+
+def _find(request: Request, cred: _Credential, touch: bool) -> _Found:
+    """Look the credential up on the credential pool (``app.state.auth_sessionmaker``): its
+    own short session, closed before this returns, so a refused request holds a
+    connection only for its own lookup. ``touch``: record a due token use now (a read's).
+    Runs in a thread."""
+    now = request_now(request)
+    with request.app.state.auth_sessionmaker() as session:
+        if cred.kind == "token":
+            found = accounts.principal_for_token(session, cred.value, now=now)
+            if found is None:
+                return _Found(None)
+            principal, due = found
+            if due and touch and principal.token_id is not None:
+                _touch_now(session, principal.token_id, now)
+                due = False
+            return _Found(principal, due)
+        check = accounts.principal_for_session(session, cred.value, now=now)
         if check is None:
-            raise _unauthenticated("the session is unknown, signed out or expired; sign in "
-                                   "again", type_="invalid_session")
-        if request.method not in READ_METHODS:
-            sent = request.headers.get(CSRF_HEADER)
-            if not sent or not credentials.matches(sent, check.csrf_hash):
-                raise ForbiddenError([Issue((CSRF_HEADER,), "a write with the session cookie "
-                                            f"needs the {CSRF_HEADER} header: the csrf_token "
-                                            "of the sign-in (also in the valverig_csrf "
-                                            "cookie)")], where="header", type="csrf")
-        principal = check.principal
-    request.state.principal = principal
-    return principal
+            return _Found(None)
+        return _Found(check.principal, csrf_hash=check.csrf_hash)
+
+
+def _accept(request: Request, cred: _Credential, found: _Found) -> Principal:
+    """The request's principal from the lookup, with the checks that are the request's own:
+    a refusal remembered, a browser write's CSRF token and origin, a write's record of a
+    token's use (in the write's own transaction)."""
+    admission = request.app.state.admission
+    if found.principal is None:
+        admission.refused.add(cred.digest)
+        raise _refused(cred)
+    write = request.method not in READ_METHODS
+    if cred.kind == "session" and write:
+        sent = request.headers.get(CSRF_HEADER)
+        if not sent or found.csrf_hash is None or not credentials.matches(sent,
+                                                                           found.csrf_hash):
+            raise ForbiddenError([Issue((CSRF_HEADER,), "a write with the session cookie "
+                                        f"needs the {CSRF_HEADER} header: the csrf_token of "
+                                        "the sign-in (also in the valverig_csrf cookie)")],
+                                 where="header", type="csrf")
+        check_origin(request)
+    if found.due and write and found.principal.token_id is not None:
+        # a write holds the write lock for its whole transaction (SQLite): the touch commits
+        # with it, or not at all when the write is refused
+        request.state.touch_token = (found.principal.token_id, request_now(request))
+    admission.known.add(cred.digest)
+    request.state.principal = found.principal
+    return found.principal
+
+
+def _touch_now(session: Session, token_id: int, now: datetime) -> None:
+    """Record a read's use of a token, if the database takes it at once: the credential
+    pool waits only briefly for a lock, and a use not recorded now is recorded by a later
+    request (it stays due)."""
+    try:
+        accounts.touch_token(session, token_id, now=now)
+        session.commit()
+    except OperationalError as err:
+        session.rollback()
+        log.debug("last use of token %s not recorded now: %s", token_id, err)
+
+
+def issued(request: Request, raw: str) -> None:
+    """A credential this service just issued (a sign-in, a new token): known from the start,
+    so its first requests are not counted as unauthenticated (api.admission)."""
+    request.app.state.admission.known.add(credentials.digest(raw))
+
+
+def authenticate(request: Request) -> Principal:
+    """The request's principal (once per request), or UnauthorizedError/ForbiddenError,
+    without the admission limits (for the rare caller outside the route class)."""
+    cached: Principal | None = getattr(request.state, "principal", None)
+    if cached is not None:
+        return cached
+    cred = _credential(request)
+    return _accept(request, cred, _find(request, cred, request.method in READ_METHODS))
+
+
+async def authenticate_admitted(request: Request) -> Principal:
+    """The request's principal, within the admission limits (:mod:`api.admission`): no
+    credential or a credential refused before: 401 at once, no database. Else one lookup on
+    the credential pool, shared by the concurrent requests with that credential, a few at
+    a time (429 or 503 after a bounded wait); a lookup of a credential not accepted before
+    takes one of the client address's unauthenticated slots (429 beyond)."""
+    cached: Principal | None = getattr(request.state, "principal", None)
+    if cached is not None:
+        return cached
+    cred = _credential(request)
+    admission = request.app.state.admission
+    if cred.digest in admission.refused:
+        raise _refused(cred)
+    touch = request.method in READ_METHODS
+    if admission.checking(cred.digest) is not None:  # the same credential, being checked
+        found = await admission.check_once(cred.digest, _never)
+    elif cred.digest in admission.known:
+        # accepted before: its own lookups, not counted as unauthenticated (still looked
+        # up: a revocation takes effect at once)
+        async def check_known() -> _Found:
+            async with admission.known_lookups.slot():
+                return await run_in_threadpool(_find, request, cred, touch)
+
+        found = await admission.check_once(cred.digest, check_known)
+    else:
+        with admission.unauthenticated.slot(client_address(request) or "unknown"):
+            async def check() -> _Found:
+                async with admission.lookups.slot():
+                    return await run_in_threadpool(_find, request, cred, touch)
+
+            found = await admission.check_once(cred.digest, check)
+    return _accept(request, cred, found)
+
+
+async def _never() -> _Found:  # pragma: no cover - check_once found the running lookup
+    raise AssertionError("a credential check under way was expected")
 
 
 def _check_role(principal: Principal, role: Role) -> None:
@@ -161,7 +293,7 @@ class RoleRequirement:
     ) -> Principal:
         principal: Principal | None = getattr(request.state, "principal", None)
         if principal is None:
-            principal = await run_in_threadpool(authenticate, request, session)
+            principal = await authenticate_admitted(request)
         _check_role(principal, self.role)
         return principal
 
@@ -188,10 +320,7 @@ Admin = Annotated[Principal, Depends(_REQUIREMENTS["admin"])]
 async def current_principal(request: Request) -> Principal:
     """The authenticated principal (for routes whose declaration already checked it: no
     thread of the pool is needed to read it)."""
-    cached: Principal | None = getattr(request.state, "principal", None)
-    if cached is not None:
-        return cached
-    return await run_in_threadpool(authenticate, request)
+    return await authenticate_admitted(request)
 
 
 CurrentPrincipal = Annotated[Principal, Depends(current_principal)]
@@ -229,19 +358,15 @@ def declared_access(route: object) -> str | None:
     return access
 
 
-def _authorize(request: Request, role: Role) -> None:
-    _check_role(authenticate(request, lambda: request_session(request)), role)
-
-
 async def authorize_before_body(request: Request, access: str | None) -> None:
     """Authenticate and check the declared role before the route's body and parameters are
-    read (called by the route class, api.routing): 401/403 before any 422 or 404. It opens
-    the request's session (a write's takes the write lock), which the route's session
-    dependency then takes over: one transaction per request, as before. Public routes and
-    routes without a declaration are left to the app's guard."""
+    read (called by the route class, api.routing): 401/403 before any 422 or 404. The
+    lookup has a session of its own, on the credential pool; the route's session is opened
+    only once the request is admitted. Public routes and routes without a declaration are
+    left to the app's guard."""
     if access is None or access == "public":
         return
-    await run_in_threadpool(_authorize, request, access)  # type: ignore[arg-type]
+    _check_role(await authenticate_admitted(request), access)  # type: ignore[arg-type]
 
 
 async def enforce_declared_access(request: Request) -> None:
@@ -251,7 +376,7 @@ async def enforce_declared_access(request: Request) -> None:
     route = request.scope.get("route")
     access = declared_access(route)
     if access is None:
-        await run_in_threadpool(authenticate, request)
+        await authenticate_admitted(request)
         log.error("%s %s declares no role: refused (declare require(...) or PUBLIC)",
                   request.method, getattr(route, "path", request.url.path))
         raise ForbiddenError([Issue((), "this operation declares no role and is refused")],

@@ -9,10 +9,12 @@ the API's injectable clock decides expiry and throttling.
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from datetime import datetime, timedelta
+from typing import Any
 
-from sqlalchemy import delete, func, select, update
+from sqlalchemy import ColumnElement, case, delete, distinct, func, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from valverig.auth import credentials, passwords, throttle
@@ -20,6 +22,7 @@ from valverig.auth.principal import Principal
 from valverig.auth.roles import ROLES, at_least, lower
 from valverig.physics.errors import Issue
 
+from . import audit
 from .errors import (
     ConflictError,
     ForbiddenError,
@@ -96,16 +99,48 @@ def _enabled_admins(session: Session) -> int:
         User.role == "admin", User.disabled.is_(False))) or 0
 
 
+@dataclass(frozen=True)
+class Revoked:
+    """What a change of a user revoked (for the audit row)."""
+
+    api_tokens: int = 0
+    login_tokens: int = 0
+    sessions: int = 0
+
+
+@dataclass(frozen=True)
+class UserChange:
+    user: User
+    revoked: Revoked | None  # None: nothing was revoked, nor meant to be
+
+
 def update_user(session: Session, user_id: int, *, now: datetime, role: str | None = None,
-                disabled: bool | None = None, password: str | None = None) -> User:
-    """Change role, disabled flag or password. A new password or disabling signs the user
-    out everywhere (their sessions and login tokens are revoked; disabled users' API tokens
-    are refused while they are disabled). The last enabled admin stays one."""
+                disabled: bool | None = None, password: str | None = None,
+                keep_tokens: bool = False, acting: Principal | None = None) -> UserChange:
+    """Change role, disabled flag or password. The last enabled admin stays one.
+
+    Disabling revokes everything the user signs in with: sessions, sign-in tokens and API
+    tokens, for good: re-enabling brings none back (and revokes any token still active then,
+    which can only predate the disabling: no token is made for a disabled user). A new
+    password signs the user out everywhere (sessions and sign-in tokens) and revokes their
+    API tokens unless ``keep_tokens``: a password reset is what follows a suspected leak, and
+    a script's token may have leaked with it. When ``acting`` is the user themselves, the
+    credential of their own request (their session or token) is kept, so that changing
+    one's password does not cut off the change itself; everything else is revoked as above.
+    """
     user = get_user(session, user_id)
     if role is not None:
         _check_role(role)
     if password is not None:
         _check_password(password)
+    if keep_tokens and password is None:
+        raise InvalidError([Issue(("keep_tokens",), "keep_tokens is only for a new password "
+                                  "(it keeps the API tokens a new password would revoke)")])
+    if keep_tokens and (disabled or user.disabled):
+        raise InvalidError([Issue(("keep_tokens",), "disabling a user revokes all their "
+                                  "tokens for good; keep_tokens cannot keep or bring back "
+                                  "a disabled user's tokens")])
+    was_disabled = user.disabled
     was_admin = user.role == "admin" and not user.disabled
     stays_admin = (role or user.role) == "admin" and not (
         user.disabled if disabled is None else disabled)
@@ -119,20 +154,44 @@ def update_user(session: Session, user_id: int, *, now: datetime, role: str | No
         user.disabled = disabled
     if password is not None:
         user.password_hash = passwords.hash_password(password)
-    if password is not None or disabled:
-        _sign_out_everywhere(session, user.id, now)
+    revoked = None
+    # disabling, and re-enabling too: any token still active then predates the disabling
+    revoke_all = disabled is True or (disabled is False and was_disabled)
+    if password is not None or revoke_all:
+        own = acting if acting is not None and acting.user_id == user.id and not revoke_all \
+            else None
+        revoked = _revoke_credentials(
+            session, user.id, now, api_tokens=revoke_all or not keep_tokens,
+            keep_token=own.token_id if own else None,
+            keep_session=own.session_id if own else None)
     user.updated_at = now
     session.flush()
-    return user
+    return UserChange(user, revoked)
 
 
-def _sign_out_everywhere(session: Session, user_id: int, now: datetime) -> None:
-    session.execute(update(BrowserSession).where(
-        BrowserSession.user_id == user_id, BrowserSession.revoked_at.is_(None))
-        .values(revoked_at=now).execution_options(synchronize_session=False))
-    session.execute(update(ApiToken).where(
-        ApiToken.user_id == user_id, ApiToken.kind == "login", ApiToken.revoked_at.is_(None))
-        .values(revoked_at=now).execution_options(synchronize_session=False))
+def _revoke_credentials(session: Session, user_id: int, now: datetime, *, api_tokens: bool,
+                        keep_token: int | None, keep_session: int | None) -> Revoked:
+    """Revoke the user's sessions and sign-in tokens, and with ``api_tokens`` their API
+    tokens too, but for the one token and session named to keep; return the counts (of
+    credentials that still worked: an expired one is left as it is)."""
+    sessions = [BrowserSession.user_id == user_id, BrowserSession.revoked_at.is_(None),
+                BrowserSession.expires_at > now]
+    if keep_session is not None:
+        sessions.append(BrowserSession.id != keep_session)
+    n_sessions = session.execute(
+        update(BrowserSession).where(*sessions).values(revoked_at=now)
+        .execution_options(synchronize_session=False)).rowcount or 0
+    counts: dict[str, int] = {}
+    for kind in ("login", "api") if api_tokens else ("login",):
+        tokens = [ApiToken.user_id == user_id, ApiToken.kind == kind,
+                  ApiToken.revoked_at.is_(None), ApiToken.expires_at > now]
+        if keep_token is not None:
+            tokens.append(ApiToken.id != keep_token)
+        counts[kind] = session.execute(
+            update(ApiToken).where(*tokens).values(revoked_at=now)
+            .execution_options(synchronize_session=False)).rowcount or 0
+    return Revoked(api_tokens=counts.get("api", 0), login_tokens=counts["login"],
+                   sessions=n_sessions)
 
 
 def ensure_first_admin(session: Session, *, password: str | None, now: datetime
@@ -308,28 +367,62 @@ class _Attempt:
     password_hash: str | None
 
 
-def _failures_since(session: Session, cond: object, since: datetime) -> list[datetime]:
-    return list(session.scalars(select(LoginAttempt.at).where(
-        cond, LoginAttempt.success.is_(False), LoginAttempt.at > since)))  # type: ignore[arg-type]
+THROTTLED_ACTION = "sign_in_throttled"
 
 
-def _begin_attempt(session: Session, *, username: str, address: str, now: datetime
-                   ) -> _Attempt:
+def _count(session: Session, *conds: ColumnElement[bool]) -> throttle.Count:
+    n, latest = session.execute(select(func.count(LoginAttempt.id), func.max(LoginAttempt.at))
+                                .where(LoginAttempt.success.is_(False), *conds)).one()
+    return throttle.Count(n or 0, latest)
+
+
+def _failures(session: Session, *, username: str, address: str, now: datetime
+              ) -> throttle.Failures:
+    """The three counts of :mod:`valverig.auth.throttle`, as aggregates: an attack that
+    spreads over many addresses makes many rows, and each attempt reads only counts."""
     window_start = now - throttle.WINDOW
-    last_success = session.scalar(select(func.max(LoginAttempt.at)).where(
-        LoginAttempt.username == username, LoginAttempt.success.is_(True),
-        LoginAttempt.at > window_start))
-    by_user = _failures_since(session, LoginAttempt.username == username,
-                              max(window_start, last_success or window_start))
-    from_address = session.execute(select(LoginAttempt.at, LoginAttempt.username).where(
-        LoginAttempt.address == address, LoginAttempt.success.is_(False),
-        LoginAttempt.at > window_start)).all()
-    by_address = throttle.address_failures([(at, name) for at, name in from_address])
-    wait = max(throttle.retry_after_s(by_user, now), throttle.retry_after_s(by_address, now))
-    if wait > 0:
-        header = throttle.retry_after_header(wait)
-        raise ThrottledError([Issue((), f"too many failed sign-ins; retry in {header} s")],
-                             retry_after=header)
+    here = LoginAttempt.address == address
+    last_anywhere, last_here = session.execute(
+        select(func.max(LoginAttempt.at), func.max(case((here, LoginAttempt.at))))
+        .where(LoginAttempt.username == username, LoginAttempt.success.is_(True),
+               LoginAttempt.at > window_start)).one()
+    user_address = _count(session, LoginAttempt.username == username, here,
+                          LoginAttempt.at > max(window_start, last_here or window_start))
+    user = _count(session, LoginAttempt.username == username,
+                  LoginAttempt.at > max(window_start, last_anywhere or window_start))
+    n, latest, names = session.execute(
+        select(func.count(LoginAttempt.id), func.max(LoginAttempt.at),
+               func.count(distinct(LoginAttempt.username)))
+        .where(here, LoginAttempt.success.is_(False), LoginAttempt.at > window_start)).one()
+    return throttle.Failures(user_address=user_address, address=throttle.Count(n or 0, latest),
+                             address_names=names or 0, user=user)
+
+
+@dataclass(frozen=True)
+class _Refusal:
+    retry_after: str
+
+
+def _refuse(session: Session, *, username: str, address: str, now: datetime,
+            decision: throttle.Decision, details: Mapping[str, Any]) -> _Refusal:
+    """Record a throttled attempt in the audit trail: the name tried, never the password."""
+    header = throttle.retry_after_header(decision.wait_s)
+    user_id = session.scalar(select(User.id).where(User.name == username))
+    audit.record_anonymous(
+        session, action=THROTTLED_ACTION, target_type="users", target_id=user_id,
+        client_address=address, at=now,
+        details={**details, "username": username, "retry_after_s": int(header),
+                 "rules": list(decision.rules)})
+    return _Refusal(header)
+
+
+def _begin_attempt(session: Session, *, username: str, address: str, now: datetime,
+                   details: Mapping[str, Any]) -> _Attempt | _Refusal:
+    decision = throttle.decide(_failures(session, username=username, address=address,
+                                         now=now), now)
+    if decision.throttled:
+        return _refuse(session, username=username, address=address, now=now,
+                       decision=decision, details=details)
     # recorded as a failure before the password is checked: parallel guesses count at once
     attempt = LoginAttempt(username=username, address=address, at=now, success=False)
     session.add(attempt)
@@ -340,20 +433,28 @@ def _begin_attempt(session: Session, *, username: str, address: str, now: dateti
 
 
 def sign_in(factory: sessionmaker[Session], *, username: str, password: str, address: str,
-            now: datetime) -> int:
-    """Check a password under the throttling rules; return the user's id.
+            now: datetime, audit_details: Mapping[str, Any] | None = None) -> int:
+    """Check a password under the throttling rules (:mod:`valverig.auth.throttle`); return
+    the user's id.
 
-    Raises ThrottledError (429, before the password is looked at) or UnauthorizedError
-    (unknown user, disabled user and wrong password alike). The attempt is committed in its
-    own transaction, so a refused sign-in still counts; the Argon2 check runs outside any
-    transaction (it takes tens of milliseconds and must not hold SQLite's write lock).
+    Raises ThrottledError (429, before the password is looked at; the refusal is in the
+    audit trail as ``sign_in_throttled``, with ``audit_details`` such as the request's path)
+    or UnauthorizedError (unknown user, disabled user and wrong password alike). The attempt
+    is committed in its own transaction, so a refused sign-in still counts; the Argon2 check
+    runs outside any transaction (it takes tens of milliseconds and must not hold SQLite's
+    write lock).
     """
     if "\x00" in username:  # no such name can exist (nor be stored in PostgreSQL)
         raise InvalidError([Issue(("username",), "must not contain a NUL character (U+0000)")])
     username = username[:200]
     address = (address or "unknown")[:64]
     with transaction(factory) as s:
-        attempt = _begin_attempt(s, username=username, address=address, now=now)
+        attempt = _begin_attempt(s, username=username, address=address, now=now,
+                                 details=audit_details or {})
+    if isinstance(attempt, _Refusal):  # raised after the commit: the audit row must stay
+        raise ThrottledError([Issue((), "too many failed sign-ins; retry in "
+                                    f"{attempt.retry_after} s")],
+                             retry_after=attempt.retry_after)
     ok = passwords.verify_password(attempt.password_hash, password)
     if not ok:
         raise UnauthorizedError([Issue(("username",), "incorrect user name or password")],

@@ -1,9 +1,15 @@
-"""Robustness campaigns, the service side: creating one (its definition snapshot and its
-chunks, in one transaction), the list, one campaign with its progress and results, cancel.
+"""Robustness campaigns, the service side: creating one, the list, one campaign with its
+progress and results, cancel.
 
-The compute worker's side (claiming chunks under leases, storing their results) is
-:mod:`valverig.worker.campaign_store`. Results are assembled from the chunks that are done,
-so a running campaign shows its tables filling up; a finished one keeps its summary.
+Creating is two steps, so that the write is short (SQLite has one write lock, and every
+worker's lease renewal waits for it): :func:`prepare` validates the request and builds the
+definition snapshot, reading only (a 160,000-unit campaign takes seconds to plan);
+:func:`store` then inserts the one campaign row. Its chunks are not stored up front (that
+took 75 s for 160,102 chunks): the compute workers make each chunk row from the campaign's
+``total_units`` and ``chunk_size`` when they claim it (:mod:`valverig.worker.campaign_store`),
+so a campaign is whole from the moment its row commits and nothing can be half-stored.
+Results are assembled from the chunks that are done, so a running campaign shows its tables
+filling up; a finished one keeps its summary.
 """
 
 from __future__ import annotations
@@ -100,6 +106,33 @@ def _check_rows_runnable(definition: pc.CampaignDefinition) -> None:
                         f"({s}): {reason}"))]) from err
 
 
+@dataclass(frozen=True)
+class PreparedCampaign:
+    """A validated campaign, ready to store: the columns of its row."""
+
+    description: str
+    profile_id: int | None
+    builtin_profile: str | None
+    device_id: int | None
+    job_id: int | None
+    strategies: list[str]
+    samples_per_row: int
+    seed: int
+    chunk_size: int
+    total_units: int
+    definition: dict[str, Any]
+
+    @property
+    def default_name(self) -> str:
+        return f"robustness of {self.definition['profile']['name']}"
+
+
+def planned_chunks(total_units: int, chunk_size: int) -> int:
+    """How many chunks the campaign's units make (:func:`valverig.physics.campaign.chunk_plan`:
+    ``chunk_size`` each, the last may be shorter)."""
+    return -(-total_units // chunk_size)
+
+
 def create(session: Session, *, name: str, description: str = "", profile_id: int | None,
            builtin: str | None, device_id: int | None, job_id: int | None,
            strategies: list[str], perturbations: list[str | pc.PerturbationRow] | None,
@@ -107,8 +140,23 @@ def create(session: Session, *, name: str, description: str = "", profile_id: in
            rig_name: str | None, rig_parameters: dict[str, Any] | None,
            chunk_size: int | None, control_rate_hz: float,
            created_by: str | None) -> Campaign:
-    """Validate and store a campaign and its chunks (status queued). InvalidError names the
-    field of anything wrong; nothing is stored then (the caller's transaction rolls back)."""
+    """:func:`prepare` and :func:`store` in the caller's transaction (status queued)."""
+    prepared = prepare(
+        session, description=description, profile_id=profile_id, builtin=builtin,
+        device_id=device_id, job_id=job_id, strategies=strategies, perturbations=perturbations,
+        samples_per_row=samples_per_row, seed=seed, sequence=sequence, rig_name=rig_name,
+        rig_parameters=rig_parameters, chunk_size=chunk_size, control_rate_hz=control_rate_hz)
+    return store(session, prepared, name=name or prepared.default_name, created_by=created_by)
+
+
+def prepare(session: Session, *, description: str = "", profile_id: int | None,
+            builtin: str | None, device_id: int | None, job_id: int | None,
+            strategies: list[str], perturbations: list[str | pc.PerturbationRow] | None,
+            samples_per_row: int, seed: int, sequence: list[dict[str, Any]] | None,
+            rig_name: str | None, rig_parameters: dict[str, Any] | None,
+            chunk_size: int | None, control_rate_hz: float) -> PreparedCampaign:
+    """Validate a campaign and build its definition; reads only. InvalidError names the
+    field of anything wrong."""
     job = None
     if job_id is not None:
         job = _referenced(session, Job, job_id, "job_id", "job")
@@ -204,20 +252,28 @@ def create(session: Session, *, name: str, description: str = "", profile_id: in
     if total > MAX_UNITS:
         raise InvalidError([Issue(("samples_per_row",), f"the campaign would simulate {total} "
                                   f"runs; at most {MAX_UNITS} are accepted")])
-    size = chunk_size or DEFAULT_CHUNK_SIZE
-    now = utcnow()
-    row = Campaign(
-        name=name, description=description, status="queued", profile_id=profile_id,
+    return PreparedCampaign(
+        description=description, profile_id=profile_id,
         builtin_profile=None if profile_id is not None else builtin, device_id=device_id,
         job_id=job.id if job is not None else None, strategies=list(strategies),
-        samples_per_row=samples_per_row, seed=seed, chunk_size=size, total_units=total,
-        units_done=0, created_by=created_by, software_version=SOFTWARE_VERSION,
-        created_at=now, definition=definition.model_dump(mode="json"))
+        samples_per_row=samples_per_row, seed=seed, chunk_size=chunk_size or DEFAULT_CHUNK_SIZE,
+        total_units=total, definition=definition.model_dump(mode="json"))
+
+
+def store(session: Session, prepared: PreparedCampaign, *, name: str,
+          created_by: str | None) -> Campaign:
+    """Insert the campaign (status queued): one row, its chunks are made as they are
+    claimed. The references were checked by :func:`prepare`; nothing is ever deleted, so
+    they still exist (a retirement in between does not matter to a snapshot)."""
+    p = prepared
+    row = Campaign(
+        name=name, description=p.description, status="queued", profile_id=p.profile_id,
+        builtin_profile=p.builtin_profile, device_id=p.device_id, job_id=p.job_id,
+        strategies=list(p.strategies), samples_per_row=p.samples_per_row, seed=p.seed,
+        chunk_size=p.chunk_size, total_units=p.total_units, units_done=0,
+        created_by=created_by, software_version=SOFTWARE_VERSION, created_at=utcnow(),
+        definition=p.definition)
     session.add(row)
-    session.flush()
-    session.add_all([CampaignChunk(campaign_id=row.id, seq=c.index, start_unit=c.start,
-                                   stop_unit=c.stop, status="queued", attempts=0)
-                     for c in pc.chunk_plan(total, size)])
     session.flush()
     return row
 
@@ -288,7 +344,8 @@ def progress(session: Session, row: Campaign, *, now: datetime | None = None) ->
     counts = dict(session.execute(
         select(CampaignChunk.status, func.count()).where(CampaignChunk.campaign_id == row.id)
         .group_by(CampaignChunk.status)).all())
-    total_chunks = sum(counts.values())
+    # the plan's chunks, claimed or not (a chunk's row exists once it was claimed)
+    total_chunks = planned_chunks(row.total_units, row.chunk_size)
     elapsed = None
     eta = None
     if row.started_at is not None:

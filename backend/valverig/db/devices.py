@@ -1,7 +1,17 @@
-"""Devices under test."""
+"""Devices under test.
+
+A serial is stored as typed (trimmed), and is unique by its *key*: the serial under Unicode
+NFKC case folding (:func:`serial_key`), so that "ABC-1", "abc-1" and the fullwidth "ＡＢＣ-1",
+which a person reads as one serial, cannot name two devices. Characters that nobody sees or
+types on purpose (control and format characters such as U+200B ZERO WIDTH SPACE, and the
+other default-ignorable code points) are refused in a serial (:func:`serial_problem`): they
+would make two serials that look the same differ.
+"""
 
 from __future__ import annotations
 
+import unicodedata
+from collections.abc import Callable
 from typing import Any
 
 from sqlalchemy import func, select
@@ -12,45 +22,111 @@ from valverig.physics.errors import Issue
 from valverig.physics.parameters import PositionerParameters
 
 from .common import check_revision
-from .errors import ConflictError, NotFoundError
-from .models import Device, utcnow
+from .errors import ConflictError, InvalidError, NotFoundError
+from .models import SERIAL_KEY_LENGTH, Device, utcnow
 
 FIELDS = ("serial", "model", "manufacturer", "actuator_type", "description", "rated_torque_nm",
           "max_allowable_torque_nm", "supply_pressure_bar")
 
-
-def _duplicate(serial: str) -> ConflictError:
-    return ConflictError([Issue(("serial",), f"a device with serial {serial!r} exists")],
-                         type="duplicate")
-
-
-def _flush(session: Session, row: Device) -> None:
-    try:
-        with session.begin_nested():
-            session.flush()
-    except IntegrityError as err:
-        raise _duplicate(row.serial) from err
+# control (Cc), format (Cf: U+200B-U+200F, U+2060, U+FEFF, bidi controls, ...), surrogate
+# (Cs), unassigned (Cn: a later Unicode could give it a different key) and the line and
+# paragraph separators
+_REFUSED_CATEGORIES = frozenset({"Cc", "Cf", "Cs", "Cn", "Zl", "Zp"})
+# default-ignorable code points outside those categories (Unicode's DerivedCoreProperties):
+# the combining grapheme joiner, Hangul fillers, Khmer inherent vowels, Mongolian and other
+# variation selectors; all render as nothing
+_IGNORABLE_RANGES = ((0x034F, 0x034F), (0x115F, 0x1160), (0x17B4, 0x17B5), (0x180B, 0x180F),
+                     (0x3164, 0x3164), (0xFE00, 0xFE0F), (0xFFA0, 0xFFA0),
+                     (0xE0100, 0xE01EF))
 
 
-def _serial_taken(session: Session, serial: str, but: int | None = None) -> bool:
-    stmt = select(Device.id).where(Device.serial == serial)
+def _invisible(ch: str) -> bool:
+    code = ord(ch)
+    return (unicodedata.category(ch) in _REFUSED_CATEGORIES
+            or any(lo <= code <= hi for lo, hi in _IGNORABLE_RANGES))
+
+
+def serial_key(serial: str) -> str:
+    """The form in which serials are compared, after Unicode's NFKC_Casefold: without
+    invisible characters, NFKC, case-folded, NFKC again (case folding can undo NFKC).
+    Migration 0008 computed the stored keys with a frozen copy of this function: changing
+    it needs a new migration that recomputes them (a test compares the two)."""
+    visible = "".join(ch for ch in serial.strip() if not _invisible(ch))
+    return unicodedata.normalize(
+        "NFKC", unicodedata.normalize("NFKC", visible).casefold())
+
+
+def serial_problem(serial: str) -> str | None:
+    """Why ``serial`` cannot be a device's serial, or None."""
+    for ch in serial:
+        if _invisible(ch):
+            name = unicodedata.name(ch, "")
+            return (f"must not contain the invisible or control character U+{ord(ch):04X}"
+                    + (f" ({name})" if name else ""))
+    if not serial_key(serial):
+        return "must not be blank"
+    if len(serial_key(serial)) > SERIAL_KEY_LENGTH:
+        return (f"is longer than {SERIAL_KEY_LENGTH} characters once normalised "
+                "(NFKC expands some characters)")
+    return None
+
+
+def _check_serial(serial: str) -> str:
+    serial = serial.strip()
+    problem = serial_problem(serial)
+    if problem:
+        raise InvalidError([Issue(("serial",), problem)])
+    return serial
+
+
+def _duplicate(serial: str, holder: Device) -> ConflictError:
+    same = "" if holder.serial == serial else f" ({holder.serial!r})"
+    return ConflictError(
+        [Issue(("serial",), f"device {holder.id} has the serial {serial!r}{same}: serials "
+                            "are compared ignoring case and Unicode compatibility forms "
+                            "(fullwidth letters, ligatures)")],
+        type="duplicate", ctx={"device_id": holder.id, "serial": holder.serial})
+
+
+def _holder(session: Session, key: str, but: int | None = None) -> Device | None:
+    """The device whose serial has ``key``, other than ``but``."""
+    stmt = select(Device).where(Device.serial_key == key)
     if but is not None:
         stmt = stmt.where(Device.id != but)
-    return session.scalar(stmt) is not None
+    return session.scalar(stmt)
+
+
+def _write(session: Session, row: Device, change: Callable[[], None]) -> None:
+    """Apply ``change`` to ``row`` and flush, inside a savepoint: when the unique index
+    refuses the serial (another transaction took its key between our check and this write),
+    the savepoint alone is rolled back and the answer is a 409 naming that device. The
+    change must happen inside the savepoint: SQLAlchemy cannot undo a failed flush of
+    changes made before it began, and would doom the whole transaction."""
+    try:
+        with session.begin_nested():
+            change()
+            session.flush()
+    except IntegrityError as err:
+        holder = _holder(session, row.serial_key, but=row.id)
+        if holder is None:
+            raise
+        raise _duplicate(row.serial, holder) from err
 
 
 def create(session: Session, *, serial: str, model: str, manufacturer: str, actuator_type: str,
            rated_torque_nm: float, max_allowable_torque_nm: float, supply_pressure_bar: float,
            description: str = "", simulation: PositionerParameters | None = None) -> Device:
-    if _serial_taken(session, serial):
-        raise _duplicate(serial)
-    row = Device(serial=serial, model=model, manufacturer=manufacturer,
+    serial = _check_serial(serial)
+    key = serial_key(serial)
+    holder = _holder(session, key)
+    if holder is not None:
+        raise _duplicate(serial, holder)
+    row = Device(serial=serial, serial_key=key, model=model, manufacturer=manufacturer,
                  actuator_type=actuator_type, description=description,
                  rated_torque_nm=rated_torque_nm, max_allowable_torque_nm=max_allowable_torque_nm,
                  supply_pressure_bar=supply_pressure_bar,
                  simulation=None if simulation is None else simulation.model_dump(mode="json"))
-    session.add(row)
-    _flush(session, row)
+    _write(session, row, lambda: session.add(row))
     return row
 
 
@@ -58,14 +134,25 @@ def replace(session: Session, device_id: int, *, if_match: int | None = None,
             simulation: PositionerParameters | None, **fields: Any) -> Device:
     row = get(session, device_id)
     check_revision(f"device {device_id}", row.revision, if_match)
-    if _serial_taken(session, fields["serial"], but=device_id):
-        raise _duplicate(fields["serial"])
-    for k in FIELDS:
-        setattr(row, k, fields[k])
-    row.simulation = None if simulation is None else simulation.model_dump(mode="json")
-    row.revision += 1
-    row.updated_at = utcnow()
-    _flush(session, row)
+    fields["serial"] = _check_serial(fields["serial"])
+    key = row.serial_key
+    # a device whose key was suffixed by migration 0008 (a collision) keeps it while its
+    # serial stays the same; a new serial gets its plain key
+    if fields["serial"] != row.serial:
+        key = serial_key(fields["serial"])
+        holder = _holder(session, key, but=device_id)
+        if holder is not None:
+            raise _duplicate(fields["serial"], holder)
+
+    def change() -> None:
+        for k in FIELDS:
+            setattr(row, k, fields[k])
+        row.serial_key = key
+        row.simulation = None if simulation is None else simulation.model_dump(mode="json")
+        row.revision += 1
+        row.updated_at = utcnow()
+
+    _write(session, row, change)
     return row
 
 

@@ -7,7 +7,9 @@
      ├── TooLargeError     the input is larger than the service accepts  -> 413
      ├── UnauthorizedError no valid credentials (WWW-Authenticate)       -> 401
      ├── ForbiddenError    authenticated, but not allowed                -> 403
-     └── ThrottledError    too many failed sign-ins (Retry-After)        -> 429
+     ├── ThrottledError    too many failed sign-ins or requests at once  -> 429
+     │                      (Retry-After)
+     └── UnavailableError  the service is saturated; retry (Retry-After)  -> 503
 
 ``loc`` paths are relative to the request body (``("sequence", 0, "target_deg")``); the API
 prefixes them with ``"body"``, ``"query"`` or ``"path"``.
@@ -79,6 +81,18 @@ class ThrottledError(ServiceError):
     status_code = 429
     type = "throttled"
 
-    def __init__(self, issues: list[Issue] | str, *, retry_after: str, where: str = "body"):
+    def __init__(self, issues: list[Issue] | str, *, retry_after: str, where: str = "body",
+                 type: str | None = None):
+        super().__init__(issues, where=where, type=type,
+                         ctx={"retry_after_s": int(retry_after)})
+        self.headers = {"Retry-After": retry_after}
+
+
+class UnavailableError(ServiceError):
+    status_code = 503
+    type = "service_busy"
+
+    def __init__(self, issues: list[Issue] | str, *, retry_after: str,
+                 where: str = "request"):
         super().__init__(issues, where=where, ctx={"retry_after_s": int(retry_after)})
         self.headers = {"Retry-After": retry_after}

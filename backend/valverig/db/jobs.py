@@ -1,17 +1,23 @@
-"""Test jobs: a profile version on a device, with strategy, sequence and criteria."""
+"""Test jobs: a profile version on a device, with strategy, sequence and criteria.
+
+A job's sequence is expanded once, when it is stored (create, replace), and the expansion's
+size is kept with it (:class:`SequenceSummary`): lists and reads never expand a sequence, which
+for an endurance job of 200,000 segments costs a second and tens of megabytes each time.
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 from pydantic import ValidationError
 from sqlalchemy import func, select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, defer
 
 from valverig.criteria import Criteria
 from valverig.physics.errors import Issue, SequenceError
 from valverig.physics.parameters import ControllerSettings
-from valverig.physics.sequence import Step, dump_sequence, expand, parse_sequence
+from valverig.physics.sequence import Step, dump_sequence, expand
 
 from .common import check_revision, issues_from_validation
 from .errors import InvalidError, NotFoundError
@@ -37,31 +43,56 @@ def check_overrides(overrides: dict[str, Any]) -> ControllerSettings:
         raise InvalidError([Issue(("controller_overrides",), str(err))]) from err
 
 
-def sequence_duration_s(sequence: list[Any], run_deg: float) -> float:
-    return expand(parse_sequence(sequence), run_deg).duration_s
+@dataclass(frozen=True)
+class SequenceSummary:
+    """A stored sequence's size: ``steps`` as written (top level), the ``segments`` and
+    ``duration_s`` of its expansion for the job's profile (None: a sequence stored before
+    limits it does not meet, see migration 0007)."""
+
+    steps: int
+    segments: int | None
+    duration_s: float | None
+
+
+def summarise_sequence(sequence: list[Step], run_deg: float) -> SequenceSummary:
+    """Expand once (bounded: :func:`expand` counts before it allocates) and keep the size;
+    InvalidError names the step and field of a sequence that does not expand."""
+    try:
+        seq = expand(sequence, run_deg)
+    except SequenceError as err:
+        raise InvalidError([Issue(("sequence", *i.loc), i.reason) for i in err.issues]) from err
+    return SequenceSummary(len(sequence), seq.n, seq.duration_s)
+
+
+def stored_summary(row: Job) -> SequenceSummary:
+    return SequenceSummary(row.sequence_steps, row.sequence_segments, row.sequence_duration_s)
 
 
 def _validated(session: Session, *, profile_id: int, device_id: int, sequence: list[Step],
-               controller_overrides: dict[str, Any]) -> list[dict]:
+               controller_overrides: dict[str, Any]) -> tuple[list[dict], SequenceSummary]:
     profile = _referenced(session, Profile, profile_id, "profile_id", "profile")
     _referenced(session, Device, device_id, "device_id", "device")
-    try:
-        expand(sequence, profile.run_deg)
-    except SequenceError as err:
-        raise InvalidError([Issue(("sequence", *i.loc), i.reason) for i in err.issues]) from err
+    summary = summarise_sequence(sequence, profile.run_deg)
     check_overrides(controller_overrides)
-    return dump_sequence(sequence)
+    return dump_sequence(sequence), summary
+
+
+def _store_summary(row: Job, summary: SequenceSummary) -> None:
+    row.sequence_steps = summary.steps
+    row.sequence_segments = summary.segments
+    row.sequence_duration_s = summary.duration_s
 
 
 def create(session: Session, *, name: str, profile_id: int, device_id: int, strategy: str,
            sequence: list[Step], criteria: Criteria, controller_overrides: dict[str, Any],
            description: str = "", safety_factor: float | None = None) -> Job:
-    seq = _validated(session, profile_id=profile_id, device_id=device_id, sequence=sequence,
-                     controller_overrides=controller_overrides)
+    seq, summary = _validated(session, profile_id=profile_id, device_id=device_id,
+                              sequence=sequence, controller_overrides=controller_overrides)
     row = Job(name=name, description=description, profile_id=profile_id, device_id=device_id,
               strategy=strategy, sequence=seq,
               criteria=criteria.model_dump(mode="json", exclude_none=True),
               controller_overrides=dict(controller_overrides), safety_factor=safety_factor)
+    _store_summary(row, summary)
     session.add(row)
     session.flush()
     return row
@@ -73,10 +104,11 @@ def replace(session: Session, job_id: int, *, if_match: int | None = None, name:
             description: str = "", safety_factor: float | None = None) -> Job:
     row = get(session, job_id)
     check_revision(f"job {job_id}", row.revision, if_match)
-    seq = _validated(session, profile_id=profile_id, device_id=device_id, sequence=sequence,
-                     controller_overrides=controller_overrides)
+    seq, summary = _validated(session, profile_id=profile_id, device_id=device_id,
+                              sequence=sequence, controller_overrides=controller_overrides)
     row.name, row.description, row.strategy = name, description, strategy
     row.profile_id, row.device_id, row.sequence = profile_id, device_id, seq
+    _store_summary(row, summary)
     row.criteria = criteria.model_dump(mode="json", exclude_none=True)
     row.controller_overrides = dict(controller_overrides)
     row.safety_factor = safety_factor
@@ -95,11 +127,14 @@ def get(session: Session, job_id: int) -> Job:
 
 def list_(session: Session, *, include_retired: bool = False, limit: int = 50,
           offset: int = 0) -> tuple[list[Job], int]:
+    """A page of jobs without their sequences (not even loaded: the steps as written can be
+    megabytes); each carries its stored summary instead."""
     stmt = select(Job)
     if not include_retired:
         stmt = stmt.where(Job.retired.is_(False))
     total = session.scalar(select(func.count()).select_from(stmt.subquery())) or 0
-    return list(session.scalars(stmt.order_by(Job.id).limit(limit).offset(offset))), total
+    page = stmt.options(defer(Job.sequence, raiseload=True))
+    return list(session.scalars(page.order_by(Job.id).limit(limit).offset(offset))), total
 
 
 def set_retired(session: Session, job_id: int, retired: bool) -> Job:
@@ -110,16 +145,13 @@ def set_retired(session: Session, job_id: int, retired: bool) -> Job:
     return row
 
 
-def profile_run_deg(session: Session, job: Job) -> float:
-    return session.scalar(select(Profile.run_deg).where(Profile.id == job.profile_id)) or 0.0
-
-
 def preview(session: Session, *, profile_id: int, sequence: list[Step]) -> dict[str, Any]:
-    """The expanded sequence for a profile's run: duration and (the first 2000) segments."""
+    """The expanded sequence for a profile's run: duration and (the first 2000) segments. A
+    sequence beyond the size limits is refused before anything is expanded."""
     profile = _referenced(session, Profile, profile_id, "profile_id", "profile")
     try:
         seq = expand(sequence, profile.run_deg)
     except SequenceError as err:
         raise InvalidError([Issue(("sequence", *i.loc), i.reason) for i in err.issues]) from err
     return {"duration_s": seq.duration_s, "n_segments": seq.n,
-            "segments": seq.summary()[:2000]}
+            "segments": seq.summary(limit=2000)}

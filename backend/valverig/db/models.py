@@ -15,6 +15,7 @@ from sqlalchemy import (
     JSON,
     Boolean,
     CheckConstraint,
+    Computed,
     Date,
     DateTime,
     Float,
@@ -31,6 +32,8 @@ from sqlalchemy import (
 from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import DeclarativeBase, Mapped, deferred, mapped_column, relationship
 from sqlalchemy.types import TypeDecorator
+
+from .json_number import json_number
 
 # deterministic constraint names, identical on SQLite and PostgreSQL, so that migrations
 # (and SQLite's batch mode, which recreates tables) can address them
@@ -116,13 +119,25 @@ class Profile(Base):
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 
+# NFKC expands a few characters many times (U+FDFA: 18); a serial's key longer than this is
+# refused, which keeps the unique index's entries well inside PostgreSQL's B-tree limit
+SERIAL_KEY_LENGTH = 400
+
+
 class Device(Base):
-    """A device under test: actuator and positioner."""
+    """A device under test: actuator and positioner.
+
+    ``serial`` is as typed (trimmed); ``serial_key`` is its normalised form
+    (:func:`valverig.db.devices.serial_key`), unique: serials that read the same are one
+    (migration 0008; a key suffixed ``#<id>`` there marks a collision among older rows).
+    """
 
     __tablename__ = "devices"
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     serial: Mapped[str] = mapped_column(String(100), unique=True)
+    serial_key: Mapped[str] = mapped_column(String(SERIAL_KEY_LENGTH), unique=True,
+                                            index=True)
     model: Mapped[str] = mapped_column(String(200))
     manufacturer: Mapped[str] = mapped_column(String(200))
     actuator_type: Mapped[str] = mapped_column(String(64))
@@ -154,6 +169,12 @@ class Job(Base):
     )
     strategy: Mapped[str] = mapped_column(String(32))
     sequence: Mapped[list[Any]] = mapped_column(JSON)
+    # the sequence's size, computed once when it is stored (migration 0007), so that lists
+    # never expand it: steps as written (top level), segments and duration of its expansion
+    # (null: stored before limits it does not meet; such a job cannot be queued)
+    sequence_steps: Mapped[int] = mapped_column(Integer, server_default="0")
+    sequence_segments: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    sequence_duration_s: Mapped[float | None] = mapped_column(Float, nullable=True)
     criteria: Mapped[dict[str, Any]] = mapped_column(JSON)
     controller_overrides: Mapped[dict[str, Any]] = mapped_column(JSON)
     # sizing check (issue 7): null means the default 1.25 (migration 0006)
@@ -188,6 +209,8 @@ class Rig(Base):
     # the worker serving the rig and its lease (database clock; valverig.worker.store)
     worker_id: Mapped[str | None] = mapped_column(String(200), nullable=True)
     lease_expires_at: Mapped[datetime | None] = mapped_column(nullable=True)
+    # the rig's latest status frame as its worker received it (null: none reported)
+    io_status: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     revision: Mapped[int] = mapped_column(Integer, default=1)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(default=utcnow)
@@ -227,6 +250,12 @@ class Run(Base):
         Index("ix_runs_rig_id_queued_at", "rig_id", "queued_at"),
         # the reaper's question: running runs whose lease has expired
         Index("ix_runs_status_lease_expires_at", "status", "lease_expires_at"),
+        # the manager statistics (db/stats.py; migration 0009): every column they aggregate,
+        # in queue order, so that a period is one range of the index and no row is read
+        Index("ix_runs_stats", "queued_at", "status", "verdict", "device_id", "profile_id",
+              "job_id", "rig_id", "operator", "torque_rms_error_pct"),
+        # the archive's total for its usual filters (the fails; the passes), from an index
+        Index("ix_runs_verdict_status", "verdict", "status"),
     )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
@@ -254,6 +283,11 @@ class Run(Base):
     criteria_results: Mapped[list[Any] | None] = mapped_column(JSON, nullable=True)
     abort_reason: Mapped[str | None] = mapped_column(Text, nullable=True)
     loop_timing: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    # metrics.torque_rms_error_pct when it is a number, computed by the database (migration
+    # 0009: stored on PostgreSQL, virtual on SQLite); nothing writes it
+    torque_rms_error_pct: Mapped[float | None] = mapped_column(
+        Float, Computed(json_number("metrics", "torque_rms_error_pct"), persisted=True),
+        nullable=True)
     # the worker holding the running run and its lease (database clock)
     lease_owner: Mapped[str | None] = mapped_column(String(200), nullable=True)
     lease_expires_at: Mapped[datetime | None] = mapped_column(nullable=True)

@@ -14,8 +14,9 @@ from sqlalchemy.orm import Session, undefer
 from valverig.criteria import Criteria
 from valverig.physics.default_actuator import default_positioner
 from valverig.physics.errors import Issue, ProfileError, ReachError
-from valverig.physics.parameters import ControllerSettings, PositionerParameters
-from valverig.physics.profiles import check_reach
+from valverig.physics.parameters import ControllerSettings, PositionerParameters, RigParameters
+from valverig.physics.profiles import TorqueProfile, check_reach
+from valverig.physics.runnable import run_issues
 from valverig.physics.sequence import NOMINAL_SPEED_DEG_S, RAMP, expand, parse_sequence
 from valverig.physics.sizing import DEFAULT_SAFETY_FACTOR, sizing_check
 from valverig.physics.stability import stability_check
@@ -52,11 +53,73 @@ def _pick_rig(session: Session, rig_name: str | None) -> Rig:
     return rigs_svc.get_by_name(session, rig_name)
 
 
+def _model_positioner(job: Job, profile: TorqueProfile, device: Device, rig: Rig,
+                      rig_params: RigParameters) -> PositionerParameters | None:
+    """The positioner model: the device's simulation parameters; on a simulated rig without
+    them, the default actuator scaled to the profile (what the simulated node runs); None on
+    a real rig without them. 422 ``no_simulated_actuator`` when there is no default actuator
+    for the profile."""
+    if device.simulation:
+        return PositionerParameters.model_validate(device.simulation)
+    if not rig.simulated:
+        return None
+    try:
+        return default_positioner(profile, rig_params)
+    except ProfileError as err:
+        raise InvalidError([Issue(("job_id",), f"job {job.id}: {i.reason}")
+                            for i in err.issues], where="path",
+                           type="no_simulated_actuator") from err
+
+
+# where a physics.runnable issue lies, as the job's fields: its device's simulation
+# parameters, its controller overrides, its profile; the rig's parameters are the rig's
+_RUNNABLE_FIELDS = {"positioner": ("device_id", "simulation"),
+                    "controller": ("controller_overrides",), "profile": ("profile_id",)}
+
+
+def _runnable(*, job: Job, profile: TorqueProfile, device: Device, rig_params: RigParameters,
+              positioner: PositionerParameters | None, controller: ControllerSettings
+              ) -> tuple[dict[str, Any], list[Issue]]:
+    """Whether the model can run the job (:mod:`valverig.physics.runnable`): the checks'
+    ``runnable`` entry ``{ok, reasons, fields}`` and the issues, located in the job's fields
+    (``("job_id", "device_id", "simulation", NAME)``) or the rig's (``("rig", "parameters",
+    NAME)``)."""
+    own = positioner is not None and bool(device.simulation)
+    model = positioner if positioner is not None else PositionerParameters()
+    found = run_issues(strategy=job.strategy, profile=profile, rig=rig_params,
+                       positioner=model, controller=controller, own_positioner=own)
+    issues = []
+    for i in found:
+        group, rest = i.loc[0], i.loc[1:]
+        where = ("rig", "parameters") if group == "rig" else (
+            "job_id", *_RUNNABLE_FIELDS[str(group)])
+        issues.append(Issue((*where, *rest), i.reason))
+    fields = [".".join(str(x) for x in i.loc[1:]) if i.loc[0] == "job_id"
+              else ".".join(str(x) for x in i.loc) for i in issues]
+    return {"ok": not issues, "reasons": [f"{f}: {i.reason}" for f, i in
+                                          zip(fields, issues, strict=True)],
+            "fields": fields}, issues
+
+
+def _refuse_unrunnable(job: Job, rig: Rig, issues: list[Issue]) -> None:
+    """422 ``not_runnable`` naming the fields: the job's (in the path's job) first, else the
+    rig's (the body's ``rig``)."""
+    mine = [i for i in issues if i.loc[0] == "job_id"]
+    if mine:
+        raise InvalidError([Issue(i.loc, f"job {job.id}: {i.reason}") for i in mine],
+                           where="path", type="not_runnable")
+    if issues:
+        raise InvalidError([Issue(i.loc, f"rig {rig.name!r}: {i.reason}") for i in issues],
+                           type="not_runnable", ctx={"rig": rig.name})
+
+
 def job_checks(session: Session, *, job: Job, rig: Rig, control_rate_hz: float) -> dict:
     """The checks of a run of ``job`` on ``rig`` (issue 7): whether the rig reaches the
     profile within its pressure limit, sizing of the device against the profile's six
     points, the coupled stability check, the rig's calibration state, and what of it refuses
-    the run (``reach`` always; ``sizing`` and ``stability`` unless overridden)."""
+    the run (``reach`` and ``runnable`` always; ``sizing`` and ``stability`` unless
+    overridden). ``runnable``: whether the model can run it at all (the emulation floor of
+    the profile's torque, parameters the model cannot start with; issue 14)."""
     prow = profiles_svc.get(session, job.profile_id)
     profile = profiles_svc.to_torque_profile(prow)
     device = session.get(Device, job.device_id)
@@ -67,24 +130,16 @@ def job_checks(session: Session, *, job: Job, rig: Rig, control_rate_hz: float) 
                           safety_factor=sf).to_dict()
     rig_params = rigs_svc.parameters_of(rig)
     controller = ControllerSettings(**{"rate_hz": control_rate_hz, **job.controller_overrides})
-    # the positioner model: the device's simulation parameters; on a simulated rig without
-    # them, the default actuator scaled to the profile (what the simulated node runs)
-    if device.simulation:
-        positioner: PositionerParameters | None = PositionerParameters.model_validate(
-            device.simulation)
-    elif rig.simulated:
-        try:
-            positioner = default_positioner(profile, rig_params)
-        except ProfileError as err:
-            raise InvalidError([Issue(("job_id",), f"job {job.id}: {i.reason}")
-                                for i in err.issues], where="path",
-                               type="no_simulated_actuator") from err
-    else:
-        positioner = None
+    positioner = _model_positioner(job, profile, device, rig, rig_params)
+    runnable, _ = _runnable(job=job, profile=profile, device=device, rig_params=rig_params,
+                            positioner=positioner, controller=controller)
     if positioner is None:
         stability: dict[str, Any] = {
             "verdict": "not_checked",
             "reason": "the device has no simulation parameters: no model of its positioner"}
+    elif not runnable["ok"]:
+        stability = {"verdict": "not_checked",
+                     "reason": "the model cannot run the job (see runnable)"}
     else:
         seq = expand(parse_sequence(job.sequence), profile.run_deg)
         moving = (seq.kind == RAMP) & (seq.t1_s > seq.t0_s)
@@ -113,18 +168,22 @@ def job_checks(session: Session, *, job: Job, rig: Rig, control_rate_hz: float) 
     reach.update(pressure_needed_bar=None if needed is None else round(needed, 1),
                  pressure_limit_bar=rig_params.pressure_limit_bar)
     refused = [] if reach["ok"] else ["reach"]
+    if not runnable["ok"]:
+        refused.append("runnable")
     if not sizing["ok"]:
         refused.append("sizing")
     if stability["verdict"] == "unstable":
         refused.append("stability")
-    return {"rig": rig.name, "reach": reach, "sizing": sizing, "stability": stability,
-            "calibration": cal_svc.state(session, rig), "refused": refused}
+    return {"rig": rig.name, "reach": reach, "runnable": runnable, "sizing": sizing,
+            "stability": stability, "calibration": cal_svc.state(session, rig),
+            "refused": refused}
 
 
 def build_snapshot(session: Session, *, job: Job, rig: Rig, control_rate_hz: float
                    ) -> tuple[dict[str, Any], float]:
     """What the run will run with, copied now so that later edits never change it; also the
-    sequence's duration. Raises InvalidError when the rig cannot reach the profile."""
+    sequence's duration. Raises InvalidError when the rig cannot reach the profile or the
+    model cannot run the job (``not_runnable``, naming the field)."""
     prow = profiles_svc.get(session, job.profile_id)
     profile = profiles_svc.to_torque_profile(prow)
     device = session.get(Device, job.device_id)
@@ -146,6 +205,10 @@ def build_snapshot(session: Session, *, job: Job, rig: Rig, control_rate_hz: flo
     steps = parse_sequence(job.sequence)
     duration = expand(steps, profile.run_deg).duration_s
     controller = ControllerSettings(**{"rate_hz": control_rate_hz, **job.controller_overrides})
+    _, issues = _runnable(job=job, profile=profile, device=device, rig_params=rig_params,
+                          positioner=_model_positioner(job, profile, device, rig, rig_params),
+                          controller=controller)
+    _refuse_unrunnable(job, rig, issues)
     criteria = Criteria.model_validate(job.criteria)
     snapshot = {
         "snapshot_version": SNAPSHOT_VERSION,
@@ -264,6 +327,11 @@ def parse_sort(sort: str | None) -> list[ColumnElement[Any]]:
                                       + ", ".join(sorted(SORTABLE)) + " (prefix - for "
                                       "descending)")], where="query")
         col = SORTABLE[name]
+        if not col.nullable:
+            # NULLS LAST on a column without NULLs changes nothing but PostgreSQL's plan: it
+            # would not scan an index backwards for DESC NULLS LAST, and sorted the archive
+            order.append(col.desc() if desc else col.asc())
+            continue
         order.append(col.desc().nulls_last() if desc else col.asc().nulls_last())
     # a stable order makes paging deterministic when the sort keys tie
     if "id" not in {k.lstrip("+-") for k in keys}:
@@ -294,7 +362,8 @@ def list_(session: Session, *, filters: RunFilter, sort: str | None = None, limi
         conds.append(Run.queued_at >= f.since)
     if f.until is not None:
         conds.append(Run.queued_at < f.until)
-    total = session.scalar(select(func.count(Run.id)).where(*conds)) or 0
+    # count(*), not count(id): an index without the id (any of the archive's) can answer it
+    total = session.scalar(select(func.count()).select_from(Run).where(*conds)) or 0
     rows = session.scalars(select(Run).where(*conds).order_by(*order).limit(limit).offset(offset))
     return list(rows), total
 

@@ -20,11 +20,14 @@ SQLITE_BUSY_TIMEOUT_MS = 10_000
 BEGIN_OPTION = "valverig_sqlite_begin"
 
 
-def make_engine(url: str, *, connections: int | None = None, **kwargs: Any) -> Engine:
+def make_engine(url: str, *, connections: int | None = None,
+                busy_timeout_ms: int = SQLITE_BUSY_TIMEOUT_MS, **kwargs: Any) -> Engine:
     """The engine for ``url``. ``connections``: how many connections the pool keeps open
     (a server answering requests on a thread pool wants about as many as it has threads:
     a pool smaller than the concurrency opens and closes its overflow connection on every
-    request, and a request then waits for a connection it had to make)."""
+    request, and a request then waits for a connection it had to make).
+    ``busy_timeout_ms``: how long a statement waits for a lock (SQLite's busy timeout;
+    PostgreSQL's lock_timeout when shorter than the default)."""
     u = make_url(url)
     if connections is not None:
         kwargs.setdefault("pool_size", connections)
@@ -40,16 +43,34 @@ def make_engine(url: str, *, connections: int | None = None, **kwargs: Any) -> E
             Path(db).parent.mkdir(parents=True, exist_ok=True)
         connect_args = dict(kwargs.pop("connect_args", {}))
         connect_args.setdefault("check_same_thread", False)
-        connect_args.setdefault("timeout", SQLITE_BUSY_TIMEOUT_MS / 1000)
+        connect_args.setdefault("timeout", busy_timeout_ms / 1000)
         engine = create_engine(u, connect_args=connect_args, **kwargs)
-        event.listen(engine, "connect", _sqlite_on_connect)
+
+        def on_connect(dbapi_conn: Any, record: Any) -> None:
+            _sqlite_on_connect(dbapi_conn, record, busy_timeout_ms)
+
+        event.listen(engine, "connect", on_connect)
         event.listen(engine, "begin", _sqlite_on_begin)
         return engine
     kwargs.setdefault("pool_pre_ping", True)
-    return create_engine(u, **kwargs)
+    engine = create_engine(u, **kwargs)
+    if busy_timeout_ms < SQLITE_BUSY_TIMEOUT_MS and u.get_backend_name() == "postgresql":
+        # a session setting, not a connect option: the URL's own options (a search_path)
+        # stay as they are
+        def on_connect(dbapi_conn: Any, _record: Any) -> None:
+            cur = dbapi_conn.cursor()
+            try:
+                cur.execute(f"SET lock_timeout = {int(busy_timeout_ms)}")
+            finally:
+                cur.close()
+            dbapi_conn.commit()
+
+        event.listen(engine, "connect", on_connect)
+    return engine
 
 
-def _sqlite_on_connect(dbapi_conn: Any, _record: Any) -> None:
+def _sqlite_on_connect(dbapi_conn: Any, _record: Any,
+                       busy_timeout_ms: int = SQLITE_BUSY_TIMEOUT_MS) -> None:
     # pysqlite's own implicit BEGIN breaks SAVEPOINTs and delays the transaction start; we
     # take over (SQLAlchemy's documented recipe) and emit BEGIN ourselves in _sqlite_on_begin
     dbapi_conn.isolation_level = None
@@ -57,7 +78,7 @@ def _sqlite_on_connect(dbapi_conn: Any, _record: Any) -> None:
     try:
         cur.execute("PRAGMA journal_mode=WAL")
         cur.execute("PRAGMA foreign_keys=ON")
-        cur.execute(f"PRAGMA busy_timeout={SQLITE_BUSY_TIMEOUT_MS}")
+        cur.execute(f"PRAGMA busy_timeout={int(busy_timeout_ms)}")
     finally:
         cur.close()
 

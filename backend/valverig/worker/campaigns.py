@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import logging
 import os
-import signal
 import socket
 import threading
 import time
@@ -28,7 +27,7 @@ from ..db.session import make_engine
 from ..physics.campaign import NOMINAL_TRACE_CHANNELS, nominal_traces, run_chunk
 from .campaign_store import CampaignStore, ClaimedChunk
 from .executors import ChunkExecutor, ChunkFuture, make_executor
-from .process import require_known_schema
+from .process import require_known_schema, stop_on_signals
 
 log = logging.getLogger(__name__)
 RENEW_S = 1.0
@@ -194,11 +193,5 @@ class CampaignWorker:
 
 def run_campaign_worker(opts: CampaignWorkerOptions) -> int:
     w = CampaignWorker(opts)
-
-    def _stop(_sig, _frm) -> None:
-        w.stop.set()
-        w._wake.set()
-
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
+    stop_on_signals(w.stop, w._wake)  # re-entrant signals ignored (a second one deadlocked)
     return w.serve_forever()

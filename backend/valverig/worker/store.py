@@ -23,6 +23,13 @@ Claiming, per backend (both in one writing transaction):
 A rig with a running run (``current_run_id`` set) gets no second one: :meth:`claim_next`
 answers None until that run is finished, or reaped after its lease expired.
 
+A renewal that cannot reach the database (locked past the busy timeout, connection lost)
+raises the database's error: the caller keeps the run and tries again. Only an answer that
+the run is not this worker's any more (``Renewal.ok`` False) means the lease was lost. Every
+write of the store is timed (:class:`~valverig.worker.reaper.WriteStalls`): after its own
+writes were delayed or refused, :meth:`reap_expired` judges no lease for a while, since the
+other workers' renewals were delayed just the same.
+
 Errors::
 
     RuntimeError
@@ -44,8 +51,9 @@ from sqlalchemy.orm import Session
 from valverig.db import artifacts, leases, traces
 from valverig.db.models import TERMINAL_STATUSES, VERDICTS, Rig, Run
 from valverig.db.rundata import unit_from_name
-from valverig.db.session import make_sessionmaker, transaction
+from valverig.db.session import make_sessionmaker
 
+from .reaper import WriteStalls, reap_pass
 from .tracewriter import TraceWriter
 
 DEFAULT_LEASE_S = 10.0
@@ -106,6 +114,7 @@ class RunStore:
         self.lease_s = float(lease_s)
         self._factory = make_sessionmaker(engine)
         self._dialect = engine.dialect.name
+        self.stalls = WriteStalls()
 
     # -- the rig -------------------------------------------------------------------------
 
@@ -125,7 +134,7 @@ class RunStore:
         """Take the rig for this worker: its lease, a heartbeat, status idle (maintenance and
         a running run's status are kept). RigBusyError while another worker's lease is
         live; UnknownRigError for an unknown rig."""
-        with transaction(self._factory) as session:
+        with self.stalls.write(self._factory) as session:
             rig = self._lock_rig(session, rig_name)
             if rig.live and rig.worker_id != self.worker_id:
                 raise RigBusyError(f"rig {rig_name!r} is served by worker {rig.worker_id!r}, "
@@ -140,18 +149,23 @@ class RunStore:
                                 else_="idle"))
             )
 
-    def heartbeat(self, rig_name: str) -> None:
-        """Renew the rig lease (call it every second). A lease that expired and was cleared
-        by the reaper is taken again; LeaseLostError when another worker has the rig now."""
+    def heartbeat(self, rig_name: str, io_status: dict | None = None) -> None:
+        """Renew the rig lease (call it every second), with the rig's latest status frame
+        (``io_status``, for the rig and run pages). A lease that expired and was cleared by
+        the reaper is taken again; LeaseLostError when another worker has the rig now."""
         d = self._dialect
-        with transaction(self._factory) as session:
+        values: dict[str, Any] = {}
+        if io_status is not None:
+            values["io_status"] = io_status
+        with self.stalls.write(self._factory) as session:
             done = session.execute(
                 Rig.__table__.update()
                 .where(Rig.name == rig_name,
                        (Rig.worker_id == self.worker_id) | Rig.worker_id.is_(None))
                 .values(worker_id=self.worker_id, last_heartbeat_at=leases.db_now(d),
                         lease_expires_at=leases.db_now(d, self.lease_s),
-                        status=case((Rig.status == "offline", "idle"), else_=Rig.status))
+                        status=case((Rig.status == "offline", "idle"), else_=Rig.status),
+                        **values)
             ).rowcount
             if not done:
                 rig = self._lock_rig(session, rig_name)
@@ -164,7 +178,7 @@ class RunStore:
         cleared. A run of this worker still running on it is aborted ("worker stopped before
         the run ended"). Does nothing when another worker has the rig."""
         d = self._dialect
-        with transaction(self._factory) as session:
+        with self.stalls.write(self._factory) as session:
             rig_id = session.scalar(select(Rig.id).where(Rig.name == rig_name))
             if rig_id is None:
                 raise UnknownRigError(f"rig {rig_name!r} is not registered")
@@ -185,7 +199,7 @@ class RunStore:
             session.execute(
                 Rig.__table__.update()
                 .where(Rig.id == rig_id, Rig.worker_id == self.worker_id)
-                .values(worker_id=None, lease_expires_at=None,
+                .values(worker_id=None, lease_expires_at=None, io_status=None,
                         status=case((Rig.status == "maintenance", Rig.status),
                                     (Rig.current_run_id.is_not(None), Rig.status),
                                     else_="offline"))
@@ -199,7 +213,7 @@ class RunStore:
         under maintenance or still has a running run. Never gives one run to two claims.
         LeaseLostError when this worker does not hold the rig."""
         d = self._dialect
-        with transaction(self._factory) as session:
+        with self.stalls.write(self._factory) as session:
             rig = self._lock_rig(session, rig_name)
             if rig.worker_id != self.worker_id:
                 raise LeaseLostError(f"rig {rig_name!r} is not registered to this worker "
@@ -234,11 +248,12 @@ class RunStore:
 
     def renew(self, run_id: int) -> Renewal:
         """Extend the run lease by ``lease_s`` from now (call it every second); reports the
-        operator's cancel request. ``ok`` False: the run is no longer this worker's (its
-        lease expired and it was reaped, or it ended). A lease that expired but was not
-        reaped yet is renewed."""
+        operator's cancel request. ``ok`` False: the database answered that the run is no
+        longer this worker's (its lease expired and it was reaped, or it ended). A lease that
+        expired but was not reaped yet is renewed. A database that does not answer (locked
+        past the busy timeout, away) raises its error: that is no lost lease, try again."""
         d = self._dialect
-        with transaction(self._factory) as session:
+        with self.stalls.write(self._factory) as session:
             cancel = session.execute(
                 Run.__table__.update()
                 .where(Run.id == run_id, Run.status == "running",
@@ -276,7 +291,7 @@ class RunStore:
         if unknown:
             raise ValueError(f"units given for channels not in the trace: {unknown}")
         full_units = {c: str(units.get(c) or unit_from_name(c)) for c in names}
-        with transaction(self._factory) as session:
+        with self.stalls.write(self._factory) as session:
             self._require_lease(session, run_id)
             session.execute(Run.__table__.update().where(Run.id == run_id)
                             .values(trace_channels=names, trace_units=full_units))
@@ -296,7 +311,7 @@ class RunStore:
             raise ValueError(f"verdict must be one of {', '.join(VERDICTS)} or None, got "
                              f"{verdict!r}")
         d = self._dialect
-        with transaction(self._factory) as session:
+        with self.stalls.write(self._factory) as session:
             done = session.execute(
                 Run.__table__.update()
                 .where(Run.id == run_id, Run.status == "running",
@@ -322,11 +337,12 @@ class RunStore:
     def store_artifact(self, run_id: int, kind: str, data: bytes, media_type: str) -> None:
         """Store (or replace) a file of the run, e.g. kind ``can.blf``; allowed after
         :meth:`finish` too (the CAN log is closed when the run has ended)."""
-        with transaction(self._factory) as session:
+        with self.stalls.write(self._factory) as session:
             artifacts.put(session, run_id=run_id, kind=kind, data=data, media_type=media_type)
 
     def reap_expired(self) -> list[int]:
         """Abort runs whose lease expired ("worker lost"), free their rigs, take rigs with an
-        expired lease offline; the ids of the runs aborted. Safe from many processes."""
-        with transaction(self._factory) as session:
-            return leases.reap_expired(session)
+        expired lease offline; the ids of the runs aborted. Safe from many processes. Judges
+        nothing shortly after this store's writes were delayed or refused (the workers whose
+        leases expired then were kept from renewing, not lost)."""
+        return reap_pass(self._factory, self.stalls)

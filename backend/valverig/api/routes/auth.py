@@ -17,6 +17,7 @@ from valverig.api.security import (
     PUBLIC,
     CurrentPrincipal,
     clear_session_cookies,
+    issued,
     require,
     set_session_cookies,
 )
@@ -40,14 +41,19 @@ def me_public(p: Principal) -> Me:
 
 
 def _sign_in(request: Request, username: str, password: str) -> int:
+    """The user's id, or 401/429. A throttled attempt is audited by the service (the request
+    has no principal, so the request's own audit row is never written for it)."""
     return accounts.sign_in(request.app.state.sessionmaker, username=username,
                             password=password, address=client_address(request) or "unknown",
-                            now=request_now(request))
+                            now=request_now(request),
+                            audit_details={"method": request.method,
+                                           "path": request.url.path})
 
 
 @router.post("/token", response_model=LoginToken, dependencies=[PUBLIC],
              responses={401: {"description": "wrong user name or password"},
-                        429: {"description": "too many failed attempts (Retry-After)"}})
+                        429: {"description": "too many failed attempts (Retry-After); "
+                                              "audited as sign_in_throttled"}})
 def login_token(request: Request, response: Response, settings: SettingsDep,
                 form: Annotated[OAuth2PasswordRequestForm, Depends()]) -> LoginToken:
     """OAuth2 password flow (form fields ``username``, ``password``): a bearer token of the
@@ -65,12 +71,14 @@ def login_token(request: Request, response: Response, settings: SettingsDep,
             ctx.target("tokens", row.id, kind="login")
             audit_trail.write_pending(request, s)
     response.headers.update(NO_STORE)
+    issued(request, raw)
     return LoginToken(access_token=raw, expires_at=row.expires_at)
 
 
 @router.post("/session", response_model=SessionPublic, dependencies=[PUBLIC],
              responses={401: {"description": "wrong user name or password"},
-                        429: {"description": "too many failed attempts (Retry-After)"}})
+                        429: {"description": "too many failed attempts (Retry-After); "
+                                              "audited as sign_in_throttled"}})
 def sign_in_session(body: SessionSignIn, request: Request, response: Response,
                     settings: SettingsDep) -> SessionPublic:
     """Sign a browser in: an HttpOnly, SameSite=Strict session cookie (Secure unless served
@@ -89,6 +97,7 @@ def sign_in_session(body: SessionSignIn, request: Request, response: Response,
             ctx.actor = principal
             ctx.target("sessions", row.id)
             audit_trail.write_pending(request, s)
+    issued(request, raw)
     set_session_cookies(response, request, session_value=raw, csrf_token=csrf,
                         expires_at=row.expires_at, now=now)
     response.headers.update(NO_STORE)

@@ -9,7 +9,7 @@ from fastapi import APIRouter, Query, Request, Response, status
 from fastapi.responses import StreamingResponse
 from sqlalchemy.orm import Session
 
-from valverig.api.audit_trail import AuditDep
+from valverig.api.audit_trail import AuditDep, write_pending
 from valverig.api.campaign_events import campaign_events
 from valverig.api.deps import IdPath, OffsetQuery, SessionDep, SettingsDep
 from valverig.api.routing import StrictJSONRoute
@@ -21,8 +21,10 @@ from valverig.api.schemas.campaigns import (
 )
 from valverig.api.schemas.common import Page
 from valverig.api.security import CurrentPrincipal, require
+from valverig.api.streaming import event_stream
 from valverig.db import campaigns as svc
 from valverig.db.models import Campaign
+from valverig.db.session import begin_write
 
 router = APIRouter(prefix="/campaigns", tags=["campaigns"], route_class=StrictJSONRoute)
 _NOT_FOUND = {404: {"description": "no such campaign"}}
@@ -63,26 +65,38 @@ def list_campaigns(session: SessionDep,
 
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=CampaignDetail,
              dependencies=[require("technician")])
-def create_campaign(body: CampaignCreate, session: SessionDep, settings: SettingsDep,
-                    response: Response, principal: CurrentPrincipal,
+def create_campaign(body: CampaignCreate, request: Request, session: SessionDep,
+                    settings: SettingsDep, response: Response, principal: CurrentPrincipal,
                     audit: AuditDep) -> CampaignDetail:
-    """Queue a campaign (201): its definition is stored as it will run, its units split into
-    chunks for the compute workers. 422 names the field of anything wrong."""
+    """Queue a campaign (201): its definition is stored as it will run; the compute workers
+    take its units in chunks. 422 names the field of anything wrong."""
+    # A write request's session takes SQLite's one write lock as it opens, and planning a
+    # big campaign takes seconds, which every worker's lease renewal would wait out: end
+    # that transaction, validate while only reading, then write the one row (and its audit
+    # record, which commits with it) in a short transaction of its own.
+    session.commit()
     seq = [s.model_dump() for s in body.sequence] if body.sequence is not None else None
-    row = svc.create(
-        session, name=body.name or "", description=body.description,
-        profile_id=body.profile_id, builtin=body.builtin_profile, device_id=body.device_id,
-        job_id=body.job_id, strategies=list(body.strategies),
-        perturbations=body.perturbations, samples_per_row=body.samples_per_row,
-        seed=body.seed, sequence=seq, rig_name=body.rig, rig_parameters=body.rig_parameters,
-        chunk_size=body.chunk_size, control_rate_hz=settings.control_rate_hz,
-        created_by=principal.name)
-    if not body.name:
-        row.name = f"robustness of {row.definition['profile']['name']}"
-    session.flush()
+    prepared = svc.prepare(
+        session, description=body.description, profile_id=body.profile_id,
+        builtin=body.builtin_profile, device_id=body.device_id, job_id=body.job_id,
+        strategies=list(body.strategies), perturbations=body.perturbations,
+        samples_per_row=body.samples_per_row, seed=body.seed, sequence=seq, rig_name=body.rig,
+        rig_parameters=body.rig_parameters, chunk_size=body.chunk_size,
+        control_rate_hz=settings.control_rate_hz)
+    session.commit()
+    begin_write(session)
+    row = svc.store(session, prepared, name=body.name or prepared.default_name,
+                    created_by=principal.name)
     audit.target("campaigns", row.id, units=row.total_units)
+    write_pending(request, session)
+    session.commit()
     response.headers["Location"] = f"/api/v1/campaigns/{row.id}"
-    return campaign_detail(session, svc.get(session, row.id, full=True))
+    detail = campaign_detail(session, svc.get(session, row.id, full=True))
+    # whatever the request's end still writes (get_session) goes in a short writing
+    # transaction, not in the reading one above (SQLite cannot upgrade a stale reader)
+    session.commit()
+    begin_write(session)
+    return detail
 
 
 @router.get("/{campaign_id}", response_model=CampaignDetail, dependencies=[require("viewer")],
@@ -105,16 +119,18 @@ def cancel_campaign(campaign_id: IdPath, session: SessionDep,
 
 
 @router.get("/{campaign_id}/events", response_class=StreamingResponse, dependencies=[
-    require("viewer")], responses={200: {"content": {"text/event-stream": {}}}, **_NOT_FOUND})
+    require("viewer")], responses={200: {"content": {"text/event-stream": {}}}, **_NOT_FOUND,
+                                   429: {"description": "too many streams from this address"}})
 def get_campaign_events(campaign_id: IdPath, request: Request,
                         session: SessionDep) -> StreamingResponse:
     """Server-Sent Events: ``progress`` on connect and on every change, until the campaign
-    ends (format: :mod:`valverig.api.campaign_events`)."""
+    ends (format: :mod:`valverig.api.campaign_events`). At most
+    ``VALVERIG_MAX_SSE_PER_ADDRESS`` streams per client address (429 beyond)."""
     svc.get(session, campaign_id)  # 404 before the stream starts
     stream = campaign_events(request.app.state.sessionmaker, campaign_id,
-                             is_disconnected=request.is_disconnected)
-    return StreamingResponse(stream, media_type="text/event-stream", headers={
-        "Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
+                             is_disconnected=request.is_disconnected,
+                             hub=request.app.state.event_hubs)
+    return event_stream(request, stream)
 
 
 @router.get("/{campaign_id}/report.pdf", response_class=Response,

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from dataclasses import asdict
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Response, status
-from sqlalchemy.orm import Session
 
 from valverig.api.audit_trail import AuditDep
 from valverig.api.deps import IdPath, IfMatchDep, OffsetQuery, SessionDep, SettingsDep, etag
@@ -15,10 +15,12 @@ from valverig.api.schemas.common import Page, RetireRequest
 from valverig.api.schemas.jobs import (
     JobChecks,
     JobCreate,
+    JobListItem,
     JobPublic,
     JobUpdate,
     SequencePreview,
     SequencePreviewRequest,
+    SequenceSummary,
 )
 from valverig.api.schemas.runs import RunCreate, RunPublic
 from valverig.api.security import CurrentPrincipal, require
@@ -32,29 +34,38 @@ from valverig.physics.sizing import DEFAULT_SAFETY_FACTOR
 router = APIRouter(prefix="/jobs", tags=["jobs"], route_class=StrictJSONRoute)
 
 
-def job_public(session: Session, row: Job) -> JobPublic:
+def _job_fields(row: Job) -> dict[str, Any]:
+    """Everything of a job but its steps, from the stored row: no sequence is expanded (its
+    summary was computed when it was stored) and, for a list, none is even loaded."""
     criteria = Criteria.model_validate(row.criteria)
-    return JobPublic.model_validate({
+    summary = svc.stored_summary(row)
+    return {
         **{k: getattr(row, k) for k in (
-            "id", "name", "description", "profile_id", "device_id", "strategy", "sequence",
+            "id", "name", "description", "profile_id", "device_id", "strategy",
             "criteria", "controller_overrides", "revision", "retired", "created_at",
             "updated_at")},
         "safety_factor": row.safety_factor if row.safety_factor is not None
         else DEFAULT_SAFETY_FACTOR,
-        "sequence_duration_s": svc.sequence_duration_s(row.sequence,
-                                                       svc.profile_run_deg(session, row)),
+        "sequence_duration_s": summary.duration_s,
+        "sequence_summary": SequenceSummary.model_validate(asdict(summary)),
         "criteria_text": [str(c) for c in criteria.items()],
-    })
+    }
 
 
-@router.get("", response_model=Page[JobPublic], dependencies=[require("viewer")])
+def job_public(row: Job) -> JobPublic:
+    return JobPublic.model_validate({**_job_fields(row), "sequence": row.sequence})
+
+
+@router.get("", response_model=Page[JobListItem], dependencies=[require("viewer")])
 def list_jobs(session: SessionDep, include_retired: bool = False,
               limit: Annotated[int, Query(ge=1, le=500)] = 50,
-              offset: OffsetQuery = 0) -> Page[JobPublic]:
+              offset: OffsetQuery = 0) -> Page[JobListItem]:
+    """Jobs without their steps: each carries `sequence_summary` (steps, segments,
+    duration) instead; `GET /jobs/{id}` has the sequence."""
     rows, total = svc.list_(session, include_retired=include_retired, limit=limit,
                             offset=offset)
-    return Page(items=[job_public(session, r) for r in rows], total=total, limit=limit,
-                offset=offset)
+    return Page(items=[JobListItem.model_validate(_job_fields(r)) for r in rows], total=total,
+                limit=limit, offset=offset)
 
 
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=JobPublic,
@@ -65,14 +76,14 @@ def create_job(body: JobCreate, session: SessionDep, response: Response,
     audit.target("jobs", row.id)
     response.headers["ETag"] = etag(row.revision)
     response.headers["Location"] = f"/api/v1/jobs/{row.id}"
-    return job_public(session, row)
+    return job_public(row)
 
 
 @router.get("/{job_id}", response_model=JobPublic, dependencies=[require("viewer")])
 def get_job(job_id: IdPath, session: SessionDep, response: Response) -> JobPublic:
     row = svc.get(session, job_id)
     response.headers["ETag"] = etag(row.revision)
-    return job_public(session, row)
+    return job_public(row)
 
 
 @router.put("/{job_id}", response_model=JobPublic, dependencies=[require("technician")])
@@ -81,14 +92,14 @@ def replace_job(job_id: IdPath, body: JobUpdate, session: SessionDep, if_match: 
     """Replace the job's fields; runs already queued keep their snapshot."""
     row = svc.replace(session, job_id, if_match=if_match, **dict(body))
     response.headers["ETag"] = etag(row.revision)
-    return job_public(session, row)
+    return job_public(row)
 
 
 @router.post("/{job_id}/retire", response_model=JobPublic, dependencies=[require("technician")])
 def retire_job(job_id: IdPath, session: SessionDep,
                body: RetireRequest | None = None) -> JobPublic:
     """Hide from lists (``retired: false`` restores); nothing is deleted."""
-    return job_public(session, svc.set_retired(session, job_id, (body or RetireRequest()).retired))
+    return job_public(svc.set_retired(session, job_id, (body or RetireRequest()).retired))
 
 
 @router.post("/{job_id}/runs", status_code=status.HTTP_202_ACCEPTED, response_model=RunPublic,
@@ -136,6 +147,7 @@ def job_checks(job_id: IdPath, session: SessionDep, settings: SettingsDep,
 def sequence_preview(body: SequencePreviewRequest, session: SessionDep) -> SequencePreview:
     """The sequence expanded for the profile's run: its segments and total duration, known
     before any run (the job editor previews it; technicians, who edit jobs). Stores
-    nothing."""
+    nothing. A sequence beyond 200,000 segments is refused (422 naming the step and field)
+    before it is expanded."""
     return SequencePreview.model_validate(svc.preview(session, profile_id=body.profile_id,
                                                       sequence=body.sequence))

@@ -224,11 +224,12 @@ def attachment(filename: str) -> str:
     """A Content-Disposition for any name (RFC 6266): an ASCII ``filename`` with anything
     else replaced by ``_``, and the real name UTF-8 percent-encoded in ``filename*`` (RFC
     5987). A profile's name may hold any Unicode text, a line break too, none of which a
-    header can carry as it is."""
-    ascii_name = "".join(c if 32 <= ord(c) < 127 and c not in '"\\;' else "_"
-                         for c in filename)
+    header can carry as it is. Path separators (``/``, ``\\``) become ``_`` in both: a
+    download names a file, never a directory to put it in."""
+    name = filename.replace("/", "_").replace("\\", "_")
+    ascii_name = "".join(c if 32 <= ord(c) < 127 and c not in '"\\;' else "_" for c in name)
     return (f'attachment; filename="{ascii_name}"; '
-            f"filename*=UTF-8''{quote(filename, safe='')}")
+            f"filename*=UTF-8''{quote(name, safe='')}")
 
 
 @router.post("/{profile_id}/retire", response_model=ProfileSummary,

@@ -33,7 +33,8 @@ def rig_public(row: Rig, session: Session) -> RigPublic:
         "calibration": cal_svc.state(session, row),
         **{k: getattr(row, k) for k in (
             "id", "name", "description", "simulated", "status", "current_run_id",
-            "last_heartbeat_at", "parameters", "revision", "created_at", "updated_at")},
+            "last_heartbeat_at", "io_status", "parameters", "revision", "created_at",
+            "updated_at")},
         "pressure_limit_bar": svc.parameters_of(row).pressure_limit_bar,
     })
 

@@ -13,6 +13,7 @@ from valverig.api.routing import StrictJSONRoute
 from valverig.api.run_events import json_values, run_events
 from valverig.api.schemas.run_data import TraceWindow
 from valverig.api.security import require
+from valverig.api.streaming import event_stream
 from valverig.db import artifacts, rundata
 from valverig.db.errors import InvalidError, NotFoundError
 from valverig.physics.errors import Issue
@@ -61,14 +62,17 @@ def get_trace_csv(run_id: IdPath, request: Request, session: SessionDep) -> Stre
     """The whole trace at full resolution, streamed chunk by chunk. One header row names
     each column with its unit in brackets (``time_s [s],angle_deg [deg],torque_nm [N·m],
     ...``), then one row per sample (comma-separated, ``.`` decimal point, CRLF line ends,
-    UTF-8). While the run runs, it holds what has been stored so far."""
+    UTF-8). A channel the rig did not measure in the run (every sample NaN: strategy B's
+    ``supply_pressure_bar``) is left out. While the run runs, it holds what has been stored
+    so far."""
     info = rundata.trace_info(session, run_id)
     if not info.channels:
         state = rundata.run_state(session, run_id)
         raise NotFoundError([Issue(("run_id",), f"run {run_id} ({state.status}) has no trace "
                                    "yet")], where="path", type="trace_missing")
-    names = rundata.pick_channels(info, None)
     factory = request.app.state.sessionmaker
+    names = trace_csv.measured(rundata.pick_channels(info, None), (
+        c.channels for c in rundata.iter_chunks(factory, run_id, channels=info.channels)))
 
     def body() -> Iterator[str]:
         yield trace_csv.header(names, info.units)
@@ -95,7 +99,8 @@ def _after_seq(last_event_id: str | None) -> int:
 
 
 @router.get("/{run_id}/events", response_class=StreamingResponse, dependencies=[
-    require("viewer")], responses={200: {"content": {"text/event-stream": {}}}, **_NOT_FOUND})
+    require("viewer")], responses={200: {"content": {"text/event-stream": {}}}, **_NOT_FOUND,
+                                   429: {"description": "too many streams from this address"}})
 def get_run_events(
     run_id: IdPath,
     request: Request,
@@ -106,13 +111,14 @@ def get_run_events(
     """Server-Sent Events: ``status`` on connect and on every change, ``channels`` once,
     ``samples`` (id = the last chunk seq contained) about 10 times a second while the run
     runs; ``Last-Event-ID`` resumes without gaps or repeats; ends with the final status.
-    The format is described in :mod:`valverig.api.run_events`."""
+    The format is described in :mod:`valverig.api.run_events`. At most
+    ``VALVERIG_MAX_SSE_PER_ADDRESS`` streams per client address (429 beyond)."""
     after = _after_seq(last_event_id)
     rundata.run_state(session, run_id)  # 404 before the stream starts
     stream = run_events(request.app.state.sessionmaker, run_id, after_seq=after,
-                        is_disconnected=request.is_disconnected)
-    return StreamingResponse(stream, media_type="text/event-stream", headers={
-        "Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
+                        is_disconnected=request.is_disconnected,
+                        hub=request.app.state.event_hubs)
+    return event_stream(request, stream)
 
 
 @router.get(f"/{{run_id}}/{CAN_LOG}", response_class=Response, dependencies=[

@@ -14,7 +14,7 @@ from valverig.api.deps import IdPath, OffsetQuery, SessionDep
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.accounts import TokenCreate, TokenCreated, TokenPublic
 from valverig.api.schemas.common import Page
-from valverig.api.security import CurrentPrincipal, require
+from valverig.api.security import CurrentPrincipal, issued, require
 from valverig.auth.roles import at_least
 from valverig.db import accounts
 from valverig.db.errors import ForbiddenError, ServiceError
@@ -77,6 +77,7 @@ def create_token(body: TokenCreate, request: Request, response: Response,
         ctx.target("tokens", row.id, name=row.name, role=row.role, user=row.user.name,
                    expires_at=row.expires_at.isoformat())
     response.headers["Cache-Control"] = "no-store"
+    issued(request, raw)
     return TokenCreated.model_validate({**token_public(row, now).model_dump(), "token": raw})
 
 

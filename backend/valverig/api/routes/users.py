@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Request, Response, status
@@ -12,7 +13,7 @@ from valverig.api.deps import IdPath, OffsetQuery, SessionDep
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.accounts import UserCreate, UserPublic, UserUpdate
 from valverig.api.schemas.common import Page
-from valverig.api.security import require
+from valverig.api.security import CurrentPrincipal, require
 from valverig.db import accounts
 
 router = APIRouter(prefix="/users", tags=["users"], route_class=StrictJSONRoute)
@@ -46,17 +47,23 @@ def get_user(user_id: IdPath, session: SessionDep) -> UserPublic:
 
 
 @router.patch("/{user_id}", response_model=UserPublic, dependencies=[require("admin")])
-def update_user(user_id: IdPath, body: UserUpdate, request: Request,
-                session: SessionDep) -> UserPublic:
-    """Change the role, disable (signs the user out; their tokens are refused while
-    disabled) or set a new password (signs them out). The last enabled admin stays one."""
-    user = accounts.update_user(
+def update_user(user_id: IdPath, body: UserUpdate, request: Request, session: SessionDep,
+                principal: CurrentPrincipal) -> UserPublic:
+    """Change the role; disable (signs the user out and revokes all their API tokens for
+    good); or set a new password (signs them out and revokes their API tokens unless
+    ``keep_tokens``; your own password change keeps the credential of this request). The
+    last enabled admin stays one. The audit row counts what was revoked."""
+    change = accounts.update_user(
         session, user_id, now=request_now(request), role=body.role, disabled=body.disabled,
-        password=None if body.password is None else body.password.get_secret_value())
+        password=None if body.password is None else body.password.get_secret_value(),
+        keep_tokens=body.keep_tokens, acting=principal)
+    user = change.user
     ctx = audit_trail.pending(request)
     if ctx is not None:
         changed = body.model_dump(exclude_unset=True, exclude={"password"})
         if body.password is not None:
             changed["password"] = "changed"
+        if change.revoked is not None:
+            changed["revoked"] = asdict(change.revoked)
         ctx.target("users", user.id, name=user.name, **changed)
     return UserPublic.model_validate(user)

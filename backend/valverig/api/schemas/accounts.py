@@ -33,8 +33,18 @@ class UserCreate(_Credentials):
 
 class UserUpdate(_Credentials):
     role: Role | None = None
-    disabled: bool | None = None
-    password: Password | None = None
+    disabled: bool | None = Field(
+        None, description="true: the user is signed out and all their API tokens are revoked "
+        "for good (re-enabling brings none back)")
+    password: Password | None = Field(
+        None, description="a new password: the user is signed out everywhere (sessions and "
+        "sign-in tokens) and their API tokens are revoked, unless keep_tokens")
+    keep_tokens: bool = Field(
+        False, description="with password only: keep the user's API tokens (default false: "
+        "a new password revokes them). An admin changing their own password keeps the "
+        "session or token of this request either way; their other ones are revoked as for "
+        "anybody else. Not allowed with disabled: true, nor for a disabled user (their tokens "
+        "are revoked for good)")
 
 
 class UserPublic(PublicModel):

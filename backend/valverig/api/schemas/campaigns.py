@@ -81,7 +81,8 @@ class CampaignProgress(PublicModel):
     elapsed_s: float | None
     eta_s: float | None
     chunks_done: int
-    chunks_total: int
+    chunks_total: int = Field(description="chunks of the campaign's plan, claimed or not (a "
+                              "chunk is stored when a compute worker first claims it)")
 
 
 class CampaignPublic(PublicModel):

@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
+from valverig.db import devices
 from valverig.physics.parameters import PositionerParameters
 
 from .common import PublicModel, StrictModel, UtcDatetime
 
 
 class DeviceCreate(StrictModel):
-    serial: str = Field(min_length=1, max_length=100)
+    serial: str = Field(
+        min_length=1, max_length=100,
+        description="stored as typed (trimmed); unique ignoring case and Unicode "
+        "compatibility forms (\"ABC-1\", \"abc-1\" and fullwidth \"ＡＢＣ-1\" are one "
+        "serial: 409 naming the device that has it); control characters and invisible "
+        "format characters (U+200B, U+FEFF, ...) are refused")
     model: str = Field(min_length=1, max_length=200)
     manufacturer: str = Field(min_length=1, max_length=200)
     actuator_type: str = Field(min_length=1, max_length=64,
@@ -22,6 +28,14 @@ class DeviceCreate(StrictModel):
     simulation: PositionerParameters | None = Field(
         None, description="positioner model parameters for simulated rigs (defaults fill gaps)"
     )
+
+    @field_validator("serial")
+    @classmethod
+    def _check_serial(cls, serial: str) -> str:
+        problem = devices.serial_problem(serial)
+        if problem:
+            raise ValueError(problem)
+        return serial
 
     @model_validator(mode="after")
     def _check_torques(self) -> DeviceCreate:

@@ -38,15 +38,29 @@ class JobUpdate(JobCreate):
     """PUT replaces the job's fields."""
 
 
-class JobPublic(PublicModel):
+class SequenceSummary(PublicModel):
+    """The size of a job's sequence, computed once when the job was stored."""
+
+    steps: int = Field(description="steps as written, top level (a `cycles` step counts once)")
+    segments: int | None = Field(description="primitive segments of its expansion for the "
+                                 "job's profile (null: see `duration_s`)")
+    duration_s: float | None = Field(description="duration of the expansion (null: a job "
+                                     "stored before limits its sequence does not meet; it "
+                                     "cannot be queued until its sequence is replaced)")
+
+
+class JobListItem(PublicModel):
+    """A job in `GET /jobs`: everything but the sequence's steps, which can be megabytes;
+    `sequence_summary` says how big it is (`GET /jobs/{id}` has the steps)."""
+
     id: int
     name: str
     description: str
     profile_id: int
     device_id: int
     strategy: str
-    sequence: list[dict[str, Any]]
-    sequence_duration_s: float
+    sequence_duration_s: float | None = Field(description="= sequence_summary.duration_s")
+    sequence_summary: SequenceSummary
     criteria: dict[str, Any]
     criteria_text: list[str]
     controller_overrides: dict[str, Any]
@@ -55,6 +69,12 @@ class JobPublic(PublicModel):
     retired: bool
     created_at: UtcDatetime
     updated_at: UtcDatetime
+
+
+class JobPublic(JobListItem):
+    """One job, with its sequence as written."""
+
+    sequence: list[dict[str, Any]]
 
 
 class SequencePreviewRequest(StrictModel):
@@ -84,8 +104,14 @@ class JobChecks(PublicModel):
     reach: dict[str, Any] = Field(description="`{ok, reasons, pressure_needed_bar, "
                                   "pressure_limit_bar}`: the rig reaches the profile within "
                                   "its pressure limit (needed null: no pressure reaches it)")
+    runnable: dict[str, Any] = Field(
+        description="`{ok, reasons, fields}`: whether the model can run the job at all (the "
+        "profile's maximum torque at least what the rig resolves and emulates, parameters the "
+        "model can start with); `fields` names what to change: `profile_id.torque_nm`, "
+        "`device_id.simulation.NAME`, `controller_overrides.NAME` or `rig.parameters.NAME`")
     sizing: dict[str, Any]
     stability: dict[str, Any]
     calibration: dict[str, Any]
-    refused: list[str] = Field(description="what would refuse the run: `reach` (always), "
-                               "`sizing` and `stability` (unless overridden)")
+    refused: list[str] = Field(description="what would refuse the run: `reach` and "
+                               "`runnable` (always), `sizing` and `stability` (unless "
+                               "overridden)")

@@ -79,6 +79,22 @@ class CalibrationState(PublicModel):
     expired: bool
 
 
+class IoStatus(PublicModel):
+    """The rig's latest status frame as its worker received it (``RigStatus`` of rig.dbc):
+    the hardware interlocks and the I/O node's own state."""
+
+    estop: bool
+    guard_door_open: bool
+    relief_active: bool
+    watchdog_tripped: bool
+    sensor_fault: bool
+    over_pressure_fault: bool
+    armed: bool
+    mode: Literal["run", "safe", "depressurise"]
+    protocol_fault: bool = False
+    at: UtcDatetime = Field(description="when the worker received it")
+
+
 class RigPublic(PublicModel):
     id: int
     name: str
@@ -87,6 +103,9 @@ class RigPublic(PublicModel):
     status: str
     current_run_id: int | None
     last_heartbeat_at: UtcDatetime | None
+    io_status: IoStatus | None = Field(
+        None, description="the rig's interlocks and I/O state from its latest status frame "
+        "(null: no worker reports one)")
     parameters: dict[str, Any]
     pressure_limit_bar: float
     calibration: CalibrationState
