@@ -23,6 +23,7 @@ from browser_kit import (
     shot,
     sign_in,
 )
+from playwright.sync_api import Error as PlaywrightError
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 
@@ -40,8 +41,12 @@ def patch_rigs(page, status_of: dict[str, dict | None]) -> None:
     """Answers of GET /rigs and GET /rigs/{name} with ``io_status`` set per rig name (a rig
     not named keeps what the service says, or nothing)."""
     def handle(route):
-        resp = route.fetch()
-        body = resp.json()
+        try:
+            resp = route.fetch()
+            body = resp.json()
+        except PlaywrightError:
+            # the page went away (its test ended) while the request was being answered
+            return
         for rig in body.get("items", [body]):
             if rig.get("name") in status_of:
                 io = status_of[rig["name"]]
@@ -89,6 +94,8 @@ def page(browser, served, watch):
     watch.attach(p)
     sign_in(p, served.base, "admin", ADMIN_PASSWORD)
     yield p
+    # a poll caught in a route handler as the page closes must not fail the next test
+    p.unroute_all(behavior="ignoreErrors")
     ctx.close()
 
 

@@ -13,7 +13,9 @@ stays current and nothing piles up in the bus between runs.
 
 from __future__ import annotations
 
+import logging
 import queue
+import struct
 import threading
 import time
 from dataclasses import dataclass
@@ -23,6 +25,8 @@ import can
 
 from ..bus.codec import Codec, Heartbeat, Motion, Pressures, ProtocolError, Status
 from ..bus.load import HEARTBEAT_HZ
+
+log = logging.getLogger("valverig.worker")
 
 
 @dataclass(frozen=True)
@@ -109,6 +113,7 @@ class _Recorder:
         self._lock = threading.Lock()
         self._done = threading.Event()
         self.frames = 0
+        self.unwritable = 0
         self._thread = threading.Thread(target=self._run, name="blf-recorder", daemon=True)
         self._thread.start()
 
@@ -120,8 +125,18 @@ class _Recorder:
         with self._lock:
             batch, self._pending = self._pending, []
         for msg in batch:
-            self._writer.on_message_received(msg)
-        self.frames += len(batch)
+            # one rig, one bus: BLF channel 1 whatever the interface calls its channel (a
+            # channel name ending in a number above 65534, such as a worker's pid, would
+            # not fit BLF's 16-bit channel field and stop the recording)
+            msg.channel = None
+            try:
+                self._writer.on_message_received(msg)
+            except (struct.error, ValueError, OverflowError) as err:
+                self.unwritable += 1
+                if self.unwritable == 1:
+                    log.warning("CAN log: a frame that BLF cannot hold is left out: %s", err)
+                continue
+            self.frames += 1
 
     def _run(self) -> None:
         while not self._done.wait(self.BATCH_S):
