@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # the frontend's npm packages (uPlot), from its committed lock file; rerun when it changes
 FRONTEND_STAMP := frontend/node_modules/.installed
 
-.PHONY: install run test lint bench clean
+.PHONY: install run test lint docs bench clean
 
 install: $(STAMP) $(FRONTEND_STAMP)
 
@@ -27,9 +27,14 @@ run: install
 lint: install
 	$(BIN)/ruff check backend tests bench
 
+# the manual (mkdocs.yml, docs/); --strict: a broken link or a page missing from the nav fails
+docs: install
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
+
 # pytest exits 5 when it collects nothing; that is a failure of the suite, not a pass.
 test: install
 	$(BIN)/ruff check backend tests bench
+	$(MAKE) --no-print-directory docs
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
 bench: install
@@ -37,4 +42,4 @@ bench: install
 
 clean:
 	find backend -name "*.nbi" -delete -o -name "*.nbc" -delete
-	rm -rf $(VENV) .pytest_cache .ruff_cache frontend/node_modules
+	rm -rf $(VENV) .pytest_cache .ruff_cache frontend/node_modules site
