@@ -10,7 +10,7 @@
 #
 # The schema is migrated once, from one place: the one-shot `migrate` service runs
 # `valverig db upgrade` and everything else waits for it to complete successfully. Workers
-# refuse a database whose schema revision they do not know. See README.md, "Lab deployment".
+# refuse a database whose schema revision they do not know. See docs/deployment.md.
 
 x-valverig-env: &valverig-env
   VALVERIG_DATABASE_URL: postgresql+psycopg://valverig:${POSTGRES_PASSWORD:?set POSTGRES_PASSWORD}@postgres:5432/valverig
@@ -80,7 +80,7 @@ services:
     restart: unless-stopped
 
   # a control worker per rig, here on simulated rigs in real time; for a real rig see
-  # README.md (--interface socketcan --channel can0 --bitrate 1000000, network_mode: host).
+  # docs/deployment.md (--interface socketcan --channel can0 --bitrate 1000000, network_mode: host).
   # sim-1 is seeded; sim-2 is registered by an admin (PUT /api/v1/rigs/sim-2): until then its
   # worker exits with "rig 'sim-2' is not registered" and is restarted.
   worker-sim-1:
