@@ -1,7 +1,8 @@
 # valverig: the service and its workers (one image; the command picks the role).
 #   docker build -t valverig .          docker compose up -d --build (see docker-compose.yml)
-# The package is installed editable from /app: migrations/ and frontend/ are found beside
-# backend/ at run time, as in a checkout.
+# The package is installed editable from /app: frontend/ is found beside backend/ at run
+# time, as in a checkout (the migrations are inside the package). The compose file's lab
+# runs on PostgreSQL and may send campaigns to Dask: both extras.
 
 # the frontend's one npm package (uPlot), from the committed lock file
 FROM node:22-bookworm-slim AS frontend
@@ -25,10 +26,9 @@ RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin valverig \
 WORKDIR /app
 COPY pyproject.toml README.md alembic.ini ./
 COPY backend ./backend
-COPY migrations ./migrations
 COPY frontend ./frontend
 COPY --from=frontend /app/frontend/node_modules ./frontend/node_modules
-RUN pip install -e . \
+RUN pip install -e '.[postgres,dask]' \
     && chown -R valverig:valverig /app/var
 USER valverig
 # default: SQLite in the container (the compose file sets PostgreSQL)

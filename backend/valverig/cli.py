@@ -2,7 +2,8 @@
 
 Every refusal is one line on stderr and a non-zero exit: a bad option (click's usage
 errors, which typer would draw as a multi-line box) exits 2 naming the option, and so does
-a bad ``VALVERIG_*`` variable (pydantic's error would otherwise end in a traceback).
+a bad ``VALVERIG_*`` variable (pydantic's error would otherwise end in a traceback), and so
+does an optional dependency that the settings ask for but is not installed (its extra).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import typer
 from typer.core import TyperGroup
 
 from .commands import register_all
+from .extras import MissingExtraError
 
 
 def _settings_problem(err: pydantic.ValidationError) -> str | None:
@@ -51,6 +53,9 @@ class _OneLineErrors(TyperGroup):
             message = " ".join(e.format_message().split())  # type: ignore[attr-defined]
             print(f"{where}: {message}{hint}", file=sys.stderr)
             sys.exit(exit_code)
+        except MissingExtraError as e:  # PostgreSQL or Dask asked for, not installed
+            print(f"valverig: {e}", file=sys.stderr)
+            sys.exit(2)
         except pydantic.ValidationError as e:
             problem = _settings_problem(e)
             if problem is None:

@@ -108,6 +108,30 @@ def test_cli_db_upgrade_works_from_any_cwd(tmp_path):
     assert f"schema revision {migrate.head_revision()}" in r.stdout
 
 
+def test_the_migrations_are_inside_the_package():
+    import valverig
+
+    package = Path(valverig.__file__).resolve().parent
+    assert package / "migrations" == migrate.MIGRATIONS_DIR  # so a wheel carries them
+    assert (migrate.MIGRATIONS_DIR / "script.py.mako").is_file()  # for `alembic revision`
+
+
+def test_the_root_alembic_ini_finds_the_packaged_migrations(tmp_path):
+    """Developers run ``alembic -c alembic.ini ...`` by hand; it must reach the same head."""
+    root = Path(__file__).resolve().parents[2]
+    url = f"sqlite:///{tmp_path / 'by_hand.db'}"
+    env = {**os.environ, "VALVERIG_DATABASE_URL": url}
+    r = subprocess.run([sys.executable, "-m", "alembic", "-c", str(root / "alembic.ini"),
+                        "upgrade", "head"], cwd=tmp_path, env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    engine = make_engine(url)
+    try:
+        assert migrate.current_revision(engine) == migrate.head_revision()
+    finally:
+        engine.dispose()
+
+
 def test_serve_refuses_a_public_bind_without_secret_key(monkeypatch):
     from typer.testing import CliRunner
 

@@ -129,5 +129,7 @@ def test_the_dockerfile_builds_what_the_compose_file_runs():
     for src in re.findall(r"^COPY (?!--from)(\S+(?: \S+)*) \S+$", text, re.M):
         for part in src.split():
             assert (ROOT / part).exists(), part
-    assert "pip install -e ." in text  # migrations/ and frontend/ are found beside backend/
+    # editable: frontend/ is found beside backend/; the compose file's lab runs on
+    # PostgreSQL, so the image has the extra that drives it
+    assert re.search(r"pip install -e '\.\[[^]]*postgres[^]]*\]'", text)
     assert "postgresql-client" in text  # pg_dump for `valverig db backup`

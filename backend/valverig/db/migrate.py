@@ -1,7 +1,8 @@
 """Alembic, driven from code: find the migrations, upgrade, and compare versions.
 
-The migrations live in ``migrations/`` at the repository root; they are found from this
-package's location, so ``valverig db upgrade`` works from any working directory.
+The migrations live inside the package (``valverig/migrations``: env.py, script.py.mako,
+versions/), so a wheel install carries them and ``valverig db upgrade`` works from any
+working directory. Alembic reads them as files: a real directory is needed, not a zip.
 """
 
 from __future__ import annotations
@@ -13,7 +14,8 @@ from alembic.config import Config
 from alembic.script import ScriptDirectory
 from sqlalchemy import Engine, inspect, text
 
-MIGRATIONS_DIR = Path(__file__).resolve().parents[3] / "migrations"
+# valverig/db/migrate.py -> valverig/migrations
+MIGRATIONS_DIR = Path(__file__).resolve().parents[1] / "migrations"
 
 
 class SchemaError(RuntimeError):

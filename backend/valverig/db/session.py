@@ -15,6 +15,8 @@ from sqlalchemy import Connection, Engine, create_engine, event
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
+from ..extras import POSTGRES, MissingExtraError, is_missing
+
 SQLITE_BUSY_TIMEOUT_MS = 10_000
 # execution option naming how a SQLite transaction begins: "DEFERRED" or "IMMEDIATE"
 BEGIN_OPTION = "valverig_sqlite_begin"
@@ -53,7 +55,12 @@ def make_engine(url: str, *, connections: int | None = None,
         event.listen(engine, "begin", _sqlite_on_begin)
         return engine
     kwargs.setdefault("pool_pre_ping", True)
-    engine = create_engine(u, **kwargs)
+    try:
+        engine = create_engine(u, **kwargs)  # imports the driver (psycopg)
+    except ModuleNotFoundError as err:
+        if not is_missing(err, POSTGRES):
+            raise
+        raise MissingExtraError(POSTGRES) from None
     if busy_timeout_ms < SQLITE_BUSY_TIMEOUT_MS and u.get_backend_name() == "postgresql":
         # a session setting, not a connect option: the URL's own options (a search_path)
         # stay as they are

@@ -21,6 +21,8 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any, Protocol
 
+from ..extras import DASK, require
+
 log = logging.getLogger(__name__)
 
 
@@ -90,7 +92,7 @@ class DaskExecutor:
     name = "dask"
 
     def __init__(self, address: str, *, timeout_s: float = 30.0) -> None:
-        from distributed import Client
+        Client = require(DASK).Client
 
         self.address = address
         self.client = Client(address, timeout=timeout_s, set_as_default=False)
