@@ -84,8 +84,9 @@ def install(tmp_path_factory: pytest.TempPathFactory) -> Install:
     _check(_run([sys.executable, "-m", "venv", venv], cwd=tmp))
     bin_dir = venv / "bin"
     # the core install only: no extras, its dependencies from the registry
-    _check(_run([bin_dir / "python", "-m", "pip", "install", "--quiet", wheels[0]], cwd=tmp,
-                timeout_s=PIP_TIMEOUT_S))
+    # --no-compile: the commands below byte-compile only the modules they import
+    _check(_run([bin_dir / "python", "-m", "pip", "install", "--quiet", "--no-compile",
+                 wheels[0]], cwd=tmp, timeout_s=PIP_TIMEOUT_S))
     workdir = tmp / "elsewhere"
     workdir.mkdir()
     return Install(wheels[0], bin_dir, workdir)
@@ -142,16 +143,21 @@ def test_postgresql_without_its_extra_names_the_extra(install):
     assert "Traceback" not in r.stderr, r.stderr
 
 
-def test_a_dask_scheduler_without_its_extra_names_the_extra(install, tmp_path):
+def test_a_dask_scheduler_without_its_extra_names_the_extra(install):
     r = _run([install.bin / "python", "-c", "import distributed"], cwd=install.workdir)
     assert r.returncode != 0, "distributed is in the core install; it belongs to the dask extra"
-    url = f"sqlite:///{tmp_path / 'campaigns.db'}"
-    _check(_run([install.bin / "valverig", "db", "upgrade"], cwd=install.workdir,
-                VALVERIG_DATABASE_URL=url))
-    # the scheduler's address is never dialled: the import fails first
-    r = _run([install.bin / "valverig", "worker", "--campaigns", "--max-chunks", "1"],
-             cwd=install.workdir, VALVERIG_DATABASE_URL=url,
-             VALVERIG_DASK_SCHEDULER="tcp://127.0.0.1:9")
-    assert r.returncode == 2, (r.stdout, r.stderr)
-    assert "pip install 'valverig[dask]'" in r.stderr, r.stderr
-    assert "Traceback" not in r.stderr, r.stderr
+    # the executor itself, not `valverig worker --campaigns`: that imports (and compiles)
+    # the simulation first, half a minute here, for the same two lines; the CLI's one-line
+    # form of the error is tests/test_extras.py's. The address is never dialled.
+    probe = (
+        "from valverig.extras import MissingExtraError\n"
+        "from valverig.worker.executors import make_executor\n"
+        "try:\n"
+        "    make_executor('tcp://127.0.0.1:9')\n"
+        "except MissingExtraError as err:\n"
+        "    print(err)\n"
+        "else:\n"
+        "    raise SystemExit('a Dask executor without distributed')\n")
+    r = _run([install.bin / "python", "-c", probe], cwd=install.workdir)
+    _check(r)
+    assert "pip install 'valverig[dask]'" in r.stdout, r.stdout
