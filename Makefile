@@ -31,11 +31,14 @@ lint: install
 docs: install
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 
+# the suite in parallel (pytest-xdist): many tests wait on processes, sockets and browsers,
+# so three workers keep this 2-core machine busy; PYTEST_WORKERS=0 runs it in one process
+PYTEST_WORKERS ?= 3
 # pytest exits 5 when it collects nothing; that is a failure of the suite, not a pass.
 test: install
 	$(BIN)/ruff check backend tests bench
 	$(MAKE) --no-print-directory docs
-	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadgroup $(PYTEST_ARGS)
 
 bench: install
 	$(BIN)/python bench/run_all.py

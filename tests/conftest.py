@@ -8,6 +8,8 @@ PostgreSQL: ``VALVERIG_TEST_POSTGRES_URL`` (default postgresql+psycopg://postgre
 
 from __future__ import annotations
 
+import os
+import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import lru_cache
@@ -31,6 +33,21 @@ SQLITE_AUDIT_NO_DELETE = ("CREATE TRIGGER audit_log_no_delete BEFORE DELETE ON a
 def pytest_configure(config: pytest.Config) -> None:
     # starlette's TestClient asks for a successor of httpx; httpx is what we test with
     config.addinivalue_line("filterwarnings", "ignore:Using `httpx` with `starlette.testclient`")
+    _own_temp_dir()
+
+
+def _own_temp_dir() -> None:
+    """Under pytest-xdist each worker gets a temporary directory of its own (inherited by
+    the processes it starts), so that what the product keeps in the system's temp directory
+    (a worker's default spool, its CAN logs) is never shared between two workers' databases,
+    whose run ids overlap."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER")
+    if not worker:
+        return
+    base = Path(tempfile.gettempdir()) / f"valverig-tests-{os.getppid()}-{worker}"
+    base.mkdir(parents=True, exist_ok=True)
+    os.environ["TMPDIR"] = str(base)
+    tempfile.tempdir = None  # re-read TMPDIR
 
 
 @dataclass

@@ -24,7 +24,8 @@ import pytest
 
 from valverig.db import migrate
 
-pytestmark = [pytest.mark.registry, pytest.mark.timeout(1200)]
+# one xdist worker builds the wheel once for the whole module (loadgroup)
+pytestmark = [pytest.mark.registry, pytest.mark.timeout(1200), pytest.mark.xdist_group("wheel")]
 
 ROOT = Path(__file__).resolve().parents[2]
 # what setuptools reads to build the wheel; the rest of the checkout stays out of its way
