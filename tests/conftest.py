@@ -36,6 +36,14 @@ def pytest_configure(config: pytest.Config) -> None:
     _own_temp_dir()
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    # the browser tests share one xdist worker: one served app and one Chromium at a time,
+    # so that their real-time runs are not starved by copies of themselves
+    for item in items:
+        if item.get_closest_marker("browser"):
+            item.add_marker(pytest.mark.xdist_group("browser"))
+
+
 def _own_temp_dir() -> None:
     """Under pytest-xdist each worker gets a temporary directory of its own (inherited by
     the processes it starts), so that what the product keeps in the system's temp directory

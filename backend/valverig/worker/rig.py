@@ -245,6 +245,9 @@ class Rig(ABC):
             s = self._recv_sample(0.05)
             if s is not None and s.counter == 0:
                 run.last_sample_at = run.armed_at = time.monotonic()
+                # the newest measurement: a real-time first period that finds nothing newer
+                # (a loaded host, a slow node) counts it late and takes this one
+                run.last = s
                 return s
             # a status read before the arming may still be the previous run's (a tripped
             # watchdog): a fault counts once the rig had time to answer
@@ -435,7 +438,8 @@ class Rig(ABC):
             quiet = now - run.last_sample_at
             if quiet >= RIG_LOST_S:
                 raise RigLostError(f"rig lost: no sample from the rig for {quiet * 1e3:.0f} ms")
-            assert run.last is not None
+            if run.last is None:  # not armed through arm(): nothing to fall back on yet
+                raise RigLostError("rig lost: no sample from the rig yet")
             return run.last
         if run.last is not None:
             # periods the loop did not see (its own overruns, or frames lost): counted, as a
