@@ -20,23 +20,29 @@ In this order, before the body is parsed:
    number (``"7000"`` is refused), an integer field refuses ``true`` and ``1.0``; what JSON
    naturally carries stays accepted (an integer for a float field, ISO 8601 text for dates
    and times, strings for enumerations). Query parameters and form fields stay lax: they are
-   text by nature.
+   text by nature. The route class gives FastAPI an endpoint whose body parameters carry
+   that check (:mod:`valverig.api.strict_json`), so it is FastAPI's own body validation.
+
+Only public FastAPI features are used: a route class with its own ``get_route_handler``, the
+included routes as :func:`fastapi.routing.iter_route_contexts` lists them (their prefixed
+paths and app dependencies), and pydantic's ``WrapValidator`` and ``TypeAdapter``.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import weakref
 from collections.abc import Callable, Coroutine, Iterator
+from dataclasses import dataclass
 from typing import Any
 
-import pydantic_core
-from fastapi import Request, Response, params
+from fastapi import Request, Response
 from fastapi.dependencies.models import Dependant
 from fastapi.exceptions import RequestValidationError
 from fastapi.routing import APIRoute
-from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
+from starlette.routing import Match
 
 from valverig.db.errors import TooLargeError
 
@@ -44,16 +50,15 @@ from .audit_trail import client_address
 from .deps import READ_METHODS, unadopted_session
 from .middleware import BodyTooLargeError
 from .security import authorize_before_body, dependant_access
+from .strict_json import MAX_JSON_DEPTH, strict_json_endpoint
 
-try:  # FastAPI that includes routers lazily: the route as included (app dependencies too)
-    from fastapi.routing import _effective_route_context_var
+try:  # FastAPI that includes routers lazily: the routes as included (app dependencies too)
+    from fastapi.routing import iter_route_contexts
 except ImportError:  # pragma: no cover - FastAPI that copies routes when including them
-    _effective_route_context_var = None
+    iter_route_contexts = None
 
 log = logging.getLogger("valverig.api")
 
-# pydantic's JSON parser nests at most this deep (its own recursion limit)
-MAX_JSON_DEPTH = 200
 NUL_MSG = "must not contain a NUL character (U+0000)"
 
 
@@ -87,70 +92,27 @@ def loads_strict(body: bytes | str) -> Any:
         raise json.JSONDecodeError("a number has too many digits", text, 0) from None
 
 
+_UNPARSED = object()
+
+
 class StrictJSONRequest(Request):
+    """A request whose ``json()`` is :func:`loads_strict` (FastAPI parses the body with it)."""
+
+    _strict_json: Any = _UNPARSED
+
     async def json(self) -> Any:
-        if not hasattr(self, "_json"):
+        if self._strict_json is _UNPARSED:
             try:
-                self._json = loads_strict(await self.body())
+                self._strict_json = loads_strict(await self.body())
             except UnicodeDecodeError as err:
                 raise json.JSONDecodeError("the body is not UTF-8", "", err.start) from None
-        return self._json
+        return self._strict_json
 
-
-# --- strict JSON bodies ----------------------------------------------------------------------
 
 def _dependants(dependant: Dependant) -> Iterator[Dependant]:
     yield dependant
     for d in dependant.dependencies:
         yield from _dependants(d)
-
-
-def _unreadable(loc: tuple[int | str, ...], text: bool) -> dict[str, Any]:
-    what = ("a string is not valid Unicode (a lone surrogate escape such as \\ud800)" if text
-            else f"the JSON is nested too deeply (at most {MAX_JSON_DEPTH} levels)")
-    return {"type": "json_invalid", "loc": loc, "input": None,
-            "msg": f"JSON decode error: {what}", "ctx": {"error": what}}
-
-
-def _strict_json_validator(field: Any) -> Callable[..., tuple[Any, list[Any]]] | None:
-    adapter = getattr(field, "_type_adapter", None)
-    if adapter is None:  # pragma: no cover - a FastAPI without it: FastAPI's own validation
-        return None
-    lax = field.validate
-
-    def validate(value: Any, values: dict[str, Any] | None = None, *,
-                 loc: tuple[int | str, ...] = ()) -> tuple[Any, list[Any]]:
-        if isinstance(value, bytes | bytearray):  # not JSON (another content type)
-            return lax(value, values or {}, loc=loc)
-        try:
-            raw = pydantic_core.to_json(value)
-        except pydantic_core.PydanticSerializationError as err:
-            return None, [_unreadable(loc, "surrogate" in str(err))]
-        try:
-            return adapter.validate_json(raw, strict=True), []
-        except ValidationError as exc:
-            errors = exc.errors(include_url=False)
-            if any(e["type"] == "json_invalid" for e in errors):  # its recursion limit
-                return None, [_unreadable(loc, False)]
-            for e in errors:
-                e["loc"] = (*loc, *e["loc"])
-            return None, errors
-
-    return validate
-
-
-def make_json_bodies_strict(dependant: Dependant) -> None:
-    """Validate the JSON body parameters of ``dependant`` in strict JSON mode (idempotent)."""
-    for d in _dependants(dependant):
-        for field in d.body_params:
-            if isinstance(field.field_info, params.Form | params.File):
-                continue
-            if getattr(field, "_valverig_strict", False):
-                continue
-            strict = _strict_json_validator(field)
-            if strict is not None:
-                field.validate = strict  # type: ignore[method-assign]
-                field._valverig_strict = True  # type: ignore[attr-defined]
 
 
 # --- query string and path --------------------------------------------------------------------
@@ -215,33 +177,72 @@ def _close(session: Any) -> None:
         log.warning("closing the request's session failed", exc_info=True)
 
 
+@dataclass(frozen=True)
+class _Operation:
+    """What the route class checks of one operation as included in an app."""
+
+    accepted: frozenset[str]  # the query parameters it declares
+    access: str | None  # its declared role (api.security)
+    name: str  # "GET /api/v1/runs", for messages
+
+    @classmethod
+    def of(cls, route: Any) -> _Operation:
+        """``route`` as included: its path has the include's prefix, its dependant the
+        app's and the include's dependencies."""
+        methods = ", ".join(sorted(route.methods or ()))
+        return cls(accepted=query_names(route.dependant),
+                   access=dependant_access(route.dependant), name=f"{methods} {route.path}")
+
+
 class StrictJSONRoute(APIRoute):
+    """The API's route class: the checks of the module's docstring around FastAPI's own
+    handler, and JSON bodies in strict JSON mode (:mod:`valverig.api.strict_json`)."""
+
+    def __init__(self, path: str, endpoint: Callable[..., Any], **kwargs: Any) -> None:
+        # per app (a router is included in every app the process creates; tests create
+        # many): this route's operation there. Weak keys: nothing stored refers to the app
+        self._operations: weakref.WeakKeyDictionary[Any, _Operation] = \
+            weakref.WeakKeyDictionary()
+        super().__init__(path, strict_json_endpoint(path, endpoint), **kwargs)
+
+    def operation(self, request: Request) -> _Operation:
+        """This route's operation as the request's app included it."""
+        app = request.app
+        known = self._operations.get(app)
+        if known is not None:
+            return known
+        included = [rc for rc in iter_route_contexts(app.routes)
+                    if rc.original_route is self] if iter_route_contexts else []
+        if not included:  # FastAPI that copies routes when including them: this is the copy
+            op = _Operation.of(self)
+        elif len(included) == 1:
+            op = _Operation.of(included[0])
+        else:  # included more than once: the inclusion the request matched (not kept)
+            return _Operation.of(next(
+                (rc for rc in included if rc.matches(request.scope)[0] == Match.FULL),
+                included[0]))
+        self._operations[app] = op
+        return op
+
     def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
-        context = _effective_route_context_var.get() if _effective_route_context_var else None
-        route: Any = context if context is not None and \
-            getattr(context, "original_route", None) is self else self
-        make_json_bodies_strict(route.dependant)
-        accepted = query_names(route.dependant)
-        access = dependant_access(route.dependant)
         handler = super().get_route_handler()
-        methods = ", ".join(sorted(self.methods or ()))
-        operation = f"{methods} {getattr(route, 'path', self.path)}"
 
         async def strict_handler(request: Request) -> Response:
             req = StrictJSONRequest(request.scope, request.receive)
             admission = req.app.state.admission
+            op = self.operation(req)
             try:
                 if req.method not in READ_METHODS:
                     await _read_body(req)
-                if access == "public" and req.method not in READ_METHODS:
+                if op.access == "public" and req.method not in READ_METHODS:
                     # a sign-in: unauthenticated, and its password hash costs CPU
                     with admission.unauthenticated.slot(client_address(req) or "unknown"):
                         async with admission.sign_ins.slot():
-                            check_query_and_path(req, accepted, operation)
+                            check_query_and_path(req, op.accepted, op.name)
                             async with admission.routes.slot():
                                 return await handler(req)
-                await authorize_before_body(req, access)
-                check_query_and_path(req, accepted, operation)
+                await authorize_before_body(req, op.access)
+                check_query_and_path(req, op.accepted, op.name)
                 async with admission.routes.slot():
                     return await handler(req)
             finally:

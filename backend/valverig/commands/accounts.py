@@ -36,7 +36,7 @@ def cli_actor() -> Principal:
 @contextmanager
 def _unit_of_work() -> Iterator[Session]:
     """A migrated database and one transaction; service errors become one line, exit 2."""
-    from valverig.commands.service import prepare_database
+    from valverig.commands.database import prepare_database
     from valverig.db.errors import ServiceError
     from valverig.db.session import make_engine, make_sessionmaker, transaction
 

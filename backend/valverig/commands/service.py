@@ -21,7 +21,8 @@ from typing import Any
 import typer
 
 from valverig.commands.backup import db_backup
-from valverig.config import Settings, get_settings, is_loopback
+from valverig.commands.database import prepare_database
+from valverig.config import get_settings, is_loopback
 
 log = logging.getLogger("valverig.serve")
 
@@ -38,28 +39,6 @@ def _redacted(url: str) -> str:
     from sqlalchemy.engine import make_url
 
     return make_url(url).render_as_string(hide_password=True)
-
-
-def prepare_database(settings: Settings, *, seed: bool) -> str:
-    """Upgrade the schema (refusing a newer one) and optionally seed demo data; return the
-    current revision. Raises typer.Exit(1) with a message on a schema it cannot use."""
-    from valverig.db import migrate
-    from valverig.db.session import make_engine, make_sessionmaker, transaction
-
-    engine = make_engine(settings.database_url)
-    try:
-        revision = migrate.upgrade(engine)
-        if seed:
-            from valverig.demo import seed as seed_demo
-
-            with transaction(make_sessionmaker(engine)) as session:
-                seed_demo(session)
-        return revision
-    except migrate.SchemaError as err:
-        typer.echo(f"valverig: {err}", err=True)
-        raise typer.Exit(1) from err
-    finally:
-        engine.dispose()
 
 
 @db_app.command("upgrade")

@@ -3,7 +3,7 @@ import { api } from "../api.js";
 import { h } from "../dom.js";
 import { navigate } from "../router.js";
 import { banner, session } from "../ui.js";
-import { loadUser } from "../main.js";
+import { loadUser } from "../header.js";
 
 // Where to go after signing in. `next` comes from the address bar, so anybody can craft a link
 // with it: only a path of this origin is followed, anything else falls back to "/". Browsers
