@@ -5,6 +5,7 @@ does with public features instead keeps the checks of its docstring."""
 from __future__ import annotations
 
 import ast
+from collections.abc import AsyncIterator
 from pathlib import Path
 
 import pytest
@@ -176,3 +177,22 @@ def test_a_json_body_in_a_dependency_is_refused_not_read_laxly():
         @router.post("/points")
         def add(point: _Point = Depends(reads_a_body)) -> None:
             return None
+
+
+def test_a_streaming_endpoint_with_a_json_body_is_refused():
+    router = APIRouter(route_class=StrictJSONRoute)
+    with pytest.raises(TypeError, match="streaming endpoint"):
+        @router.post("/points")
+        async def stream(point: _Point) -> AsyncIterator[_Point]:
+            yield point
+
+
+def test_an_endpoint_is_made_strict_once():
+    from valverig.api.strict_json import strict_json_endpoint
+
+    def add(point: _Point) -> None:
+        return None
+
+    strict = strict_json_endpoint("/points", add)
+    assert strict is not add and strict.__name__ == "add"
+    assert strict_json_endpoint("/points", strict) is strict  # a route copied on include

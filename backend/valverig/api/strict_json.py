@@ -20,6 +20,7 @@ from __future__ import annotations
 import functools
 import inspect
 import typing
+import weakref
 from collections.abc import Callable, Iterator
 from typing import Annotated, Any
 
@@ -31,6 +32,10 @@ from pydantic import TypeAdapter, ValidationError, WrapValidator
 
 # pydantic's JSON parser nests at most this deep (its own recursion limit)
 MAX_JSON_DEPTH = 200
+
+# the wrappers made here: a FastAPI that copies routes when including them builds the route
+# class again with the wrapper as its endpoint, which is not wrapped twice
+_STRICT_ENDPOINTS: weakref.WeakSet[Callable[..., Any]] = weakref.WeakSet()
 
 
 def _unreadable(text: bool) -> pydantic_core.PydanticCustomError:
@@ -85,8 +90,11 @@ def strict_json_endpoint(path: str, endpoint: Callable[..., Any]) -> Callable[..
     """``endpoint``, or a wrapper of it whose JSON body parameters are validated in strict
     JSON mode (the same name, docstring, parameters and return type otherwise).
 
-    A JSON body must be a parameter of the endpoint itself: a dependency declaring one is
-    refused (TypeError) rather than silently validated in lax mode."""
+    A JSON body must be a parameter of the endpoint itself, and the endpoint no stream: a
+    dependency declaring one, or a streaming endpoint taking one, is refused (TypeError)
+    rather than silently validated in lax mode."""
+    if endpoint in _STRICT_ENDPOINTS:
+        return endpoint
     dependant = get_dependant(path=path, call=endpoint)
     for sub in dependant.dependencies:
         for d in _dependants(sub):
@@ -96,6 +104,9 @@ def strict_json_endpoint(path: str, endpoint: Callable[..., Any]) -> Callable[..
     bodies = {f.name: f for f in _json_bodies(dependant)}
     if not bodies:
         return endpoint
+    if inspect.isgeneratorfunction(endpoint) or inspect.isasyncgenfunction(endpoint):
+        # a stream's wrapper would hide that it is one (FastAPI looks at the function)
+        raise TypeError(f"{path}: a streaming endpoint cannot take a JSON body")
     hints = typing.get_type_hints(endpoint, include_extras=True)
     signature = inspect.signature(endpoint)
     parameters = []
@@ -123,4 +134,5 @@ def strict_json_endpoint(path: str, endpoint: Callable[..., Any]) -> Callable[..
     # FastAPI reads the parameters from the signature (inspect honours __signature__)
     strict_endpoint.__signature__ = signature.replace(  # type: ignore[attr-defined]
         parameters=parameters, return_annotation=returns)
+    _STRICT_ENDPOINTS.add(strict_endpoint)
     return strict_endpoint
