@@ -23,10 +23,11 @@ from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session, undefer
 
 from valverig.physics import campaign as pc
-from valverig.physics.default_actuator import default_positioner
 from valverig.physics.errors import Issue, PhysicsError, ProfileError, ReachError, SequenceError
-from valverig.physics.parameters import ControllerSettings, PositionerParameters, RigParameters
+from valverig.physics.parameters import ControllerSettings, RigParameters
 from valverig.physics.profiles import BUILTIN_SCALES, builtin_profile, check_reach, fmt_number
+from valverig.physics.sequence import expand
+from valverig.snapshot import resolve_setup
 from valverig.version import SOFTWARE_VERSION
 
 from . import profiles as profiles_svc
@@ -176,17 +177,9 @@ def prepare(session: Session, *, description: str = "", profile_id: int | None,
             raise InvalidError([Issue(("builtin_profile",), f"unknown built-in profile "
                                       f"{builtin!r}; choose one of " + ", ".join(BUILTIN_SCALES))])
         profile = builtin_profile(builtin)
-    # the actuator: the device's simulation parameters, else the default actuator sized to
-    # the profile (physics.default_actuator), as the CLI and the simulated rig do
-    positioner: PositionerParameters | None = None
+    simulation = None
     if device_id is not None:
-        dev = _referenced(session, Device, device_id, "device_id", "device")
-        if dev.simulation:
-            try:
-                positioner = PositionerParameters(**dev.simulation)
-            except (ValidationError, TypeError) as err:
-                raise InvalidError([Issue(("device_id",), f"device {device_id}: its simulation "
-                                          f"parameters are not usable: {err}")]) from err
+        simulation = _referenced(session, Device, device_id, "device_id", "device").simulation
     rig = RigParameters()
     if rig_name is not None:
         names = rigs_svc.names(session)
@@ -221,27 +214,32 @@ def prepare(session: Session, *, description: str = "", profile_id: int | None,
                 issues.append(Issue(("rig_parameters", field),
                                     f"the rig cannot reach the profile: {i.reason}"))
         raise InvalidError(issues, type="rig_cannot_reach") from err
-    if positioner is None:
-        try:
-            positioner = default_positioner(profile, rig)
-        except ProfileError as err:
-            field = ("rig_parameters", "nominal_torque_nm") if rig_parameters and \
-                "nominal_torque_nm" in rig_parameters else \
-                ("profile_id",) if profile_id is not None else ("rig",)
-            raise InvalidError([Issue(field, i.reason) for i in err.issues],
-                               type="no_simulated_actuator") from err
     try:
         seq = pc.normalise_sequence(sequence or [{"type": "stroke"}])
-        from valverig.physics.sequence import expand, parse_sequence
-
-        expand(parse_sequence(seq), profile.run_deg)
+        # the actuator: the device's simulation parameters, else the default actuator sized
+        # to the profile, as the CLI and the simulated rig do; a campaign runs the service's
+        # controller defaults (a perturbation row varies them, not the job's overrides)
+        setup = resolve_setup(strategy=strategies[0] if strategies else "pressure_limitation",
+                              profile=profile, rig=rig, device_simulation=simulation,
+                              controller=ControllerSettings(rate_hz=control_rate_hz),
+                              sequence=seq)
+        expand(setup.steps, profile.run_deg)
     except SequenceError as err:
         raise InvalidError([Issue(("sequence", *i.loc), i.reason) for i in err.issues]) from err
+    except (ValidationError, TypeError) as err:
+        raise InvalidError([Issue(("device_id",), f"device {device_id}: its simulation "
+                                  f"parameters are not usable: {err}")]) from err
+    except ProfileError as err:
+        field = ("rig_parameters", "nominal_torque_nm") if rig_parameters and \
+            "nominal_torque_nm" in rig_parameters else \
+            ("profile_id",) if profile_id is not None else ("rig",)
+        raise InvalidError([Issue(field, i.reason) for i in err.issues],
+                           type="no_simulated_actuator") from err
     rows = resolve_rows(perturbations)
     try:
         definition = pc.CampaignDefinition(
-            profile=profile.to_dict(), rig=rig, positioner=positioner,
-            controller=ControllerSettings(rate_hz=control_rate_hz), sequence=seq,
+            profile=profile.to_dict(), rig=setup.rig, positioner=setup.positioner,
+            controller=setup.controller, sequence=seq,
             strategies=tuple(strategies), rows=rows, samples_per_row=samples_per_row, seed=seed)
         total = definition.total_units
     except ValidationError as err:

@@ -12,14 +12,24 @@ from sqlalchemy import ColumnElement, func, select, update
 from sqlalchemy.orm import Session, undefer
 
 from valverig.criteria import Criteria
-from valverig.physics.default_actuator import default_positioner
 from valverig.physics.errors import Issue, ProfileError, ReachError
-from valverig.physics.parameters import ControllerSettings, PositionerParameters, RigParameters
+from valverig.physics.parameters import PositionerParameters, RigParameters
 from valverig.physics.profiles import TorqueProfile, check_reach
 from valverig.physics.runnable import run_issues
-from valverig.physics.sequence import NOMINAL_SPEED_DEG_S, RAMP, expand, parse_sequence
+from valverig.physics.sequence import NOMINAL_SPEED_DEG_S, RAMP, expand
 from valverig.physics.sizing import DEFAULT_SAFETY_FACTOR, sizing_check
 from valverig.physics.stability import stability_check
+from valverig.snapshot import (
+    DevicePart,
+    JobPart,
+    ProfilePart,
+    RigPart,
+    RunSetup,
+    RunSnapshot,
+    SequencePart,
+    controller_settings,
+    resolve_setup,
+)
 from valverig.version import SOFTWARE_VERSION
 
 from . import calibrations as cal_svc
@@ -29,7 +39,6 @@ from . import rigs as rigs_svc
 from .errors import ConflictError, InvalidError, NotFoundError
 from .models import TERMINAL_STATUSES, Device, Job, Profile, Rig, Run, utcnow
 
-SNAPSHOT_VERSION = 1
 SORTABLE = {
     "id": Run.id, "queued_at": Run.queued_at, "started_at": Run.started_at,
     "finished_at": Run.finished_at, "status": Run.status, "verdict": Run.verdict,
@@ -53,22 +62,54 @@ def _pick_rig(session: Session, rig_name: str | None) -> Rig:
     return rigs_svc.get_by_name(session, rig_name)
 
 
-def _model_positioner(job: Job, profile: TorqueProfile, device: Device, rig: Rig,
-                      rig_params: RigParameters) -> PositionerParameters | None:
-    """The positioner model: the device's simulation parameters; on a simulated rig without
-    them, the default actuator scaled to the profile (what the simulated node runs); None on
-    a real rig without them. 422 ``no_simulated_actuator`` when there is no default actuator
-    for the profile."""
-    if device.simulation:
-        return PositionerParameters.model_validate(device.simulation)
-    if not rig.simulated:
-        return None
+@dataclass(frozen=True)
+class _JobRun:
+    """A run of ``job`` on ``rig``, its parts read once: the profile version, the device, the
+    rig's parameters and the set-up the physics runs (:func:`valverig.snapshot.resolve_setup`)."""
+
+    job: Job
+    rig: Rig
+    profile_row: Profile
+    device: Device
+    setup: RunSetup
+    # the pressure the profile needs, and why the rig cannot reach it (None: it can)
+    pressure_needed_bar: float | None
+    unreachable: ReachError | None
+
+
+def _job_run(session: Session, *, job: Job, rig: Rig, control_rate_hz: float,
+             refuse_unreachable: bool = False) -> _JobRun:
+    """The parts of a run of ``job`` on ``rig``. The positioner model is the device's
+    simulation parameters; on a simulated rig without them, the default actuator scaled to
+    the profile (what the simulated node runs); none on a real rig without them. 422
+    ``no_simulated_actuator`` when there is no default actuator for the profile; with
+    ``refuse_unreachable``, 422 ``rig_cannot_reach`` before that (queueing)."""
+    prow = profiles_svc.get(session, job.profile_id)
+    profile = profiles_svc.to_torque_profile(prow)
+    device = session.get(Device, job.device_id)
+    assert device is not None  # the foreign key guarantees it
+    rig_params = rigs_svc.parameters_of(rig)
+    needed, unreachable = _reach(profile, rig_params)
+    if refuse_unreachable and unreachable is not None:
+        raise InvalidError(
+            [Issue(("rig",), f"rig {rig.name!r}: {i.reason}") for i in unreachable.issues],
+            type="rig_cannot_reach",
+            ctx={"rig": rig.name,
+                 "pressure_needed_bar": round(needed, 1) if needed is not None else None,
+                 "pressure_limit_bar": rig_params.pressure_limit_bar},
+        ) from unreachable
     try:
-        return default_positioner(profile, rig_params)
+        setup = resolve_setup(
+            strategy=job.strategy, profile=profile, rig=rig_params,
+            device_simulation=device.simulation,
+            controller=controller_settings(control_rate_hz, job.controller_overrides),
+            sequence=job.sequence, model_default=rig.simulated)
     except ProfileError as err:
         raise InvalidError([Issue(("job_id",), f"job {job.id}: {i.reason}")
                             for i in err.issues], where="path",
                            type="no_simulated_actuator") from err
+    return _JobRun(job=job, rig=rig, profile_row=prow, device=device, setup=setup,
+                   pressure_needed_bar=needed, unreachable=unreachable)
 
 
 # where a physics.runnable issue lies, as the job's fields: its device's simulation
@@ -77,17 +118,15 @@ _RUNNABLE_FIELDS = {"positioner": ("device_id", "simulation"),
                     "controller": ("controller_overrides",), "profile": ("profile_id",)}
 
 
-def _runnable(*, job: Job, profile: TorqueProfile, device: Device, rig_params: RigParameters,
-              positioner: PositionerParameters | None, controller: ControllerSettings
-              ) -> tuple[dict[str, Any], list[Issue]]:
+def _runnable(setup: RunSetup) -> tuple[dict[str, Any], list[Issue]]:
     """Whether the model can run the job (:mod:`valverig.physics.runnable`): the checks'
     ``runnable`` entry ``{ok, reasons, fields}`` and the issues, located in the job's fields
     (``("job_id", "device_id", "simulation", NAME)``) or the rig's (``("rig", "parameters",
     NAME)``)."""
-    own = positioner is not None and bool(device.simulation)
-    model = positioner if positioner is not None else PositionerParameters()
-    found = run_issues(strategy=job.strategy, profile=profile, rig=rig_params,
-                       positioner=model, controller=controller, own_positioner=own)
+    model = setup.positioner if setup.positioner is not None else PositionerParameters()
+    found = run_issues(strategy=setup.strategy, profile=setup.profile, rig=setup.rig,
+                       positioner=model, controller=setup.controller,
+                       own_positioner=setup.own_positioner)
     issues = []
     for i in found:
         group, rest = i.loc[0], i.loc[1:]
@@ -113,42 +152,26 @@ def _refuse_unrunnable(job: Job, rig: Rig, issues: list[Issue]) -> None:
                            type="not_runnable", ctx={"rig": rig.name})
 
 
-def job_checks(session: Session, *, job: Job, rig: Rig, control_rate_hz: float) -> dict:
-    """The checks of a run of ``job`` on ``rig`` (issue 7): whether the rig reaches the
-    profile within its pressure limit, sizing of the device against the profile's six
-    points, the coupled stability check, the rig's calibration state, and what of it refuses
-    the run (``reach`` and ``runnable`` always; ``sizing`` and ``stability`` unless
-    overridden). ``runnable``: whether the model can run it at all (the emulation floor of
-    the profile's torque, parameters the model cannot start with; issue 14)."""
-    prow = profiles_svc.get(session, job.profile_id)
-    profile = profiles_svc.to_torque_profile(prow)
-    device = session.get(Device, job.device_id)
-    assert device is not None
-    sf = job.safety_factor if job.safety_factor is not None else DEFAULT_SAFETY_FACTOR
-    sizing = sizing_check(profile.six_points(), rated_torque_nm=device.rated_torque_nm,
-                          max_allowable_torque_nm=device.max_allowable_torque_nm,
-                          safety_factor=sf).to_dict()
-    rig_params = rigs_svc.parameters_of(rig)
-    controller = ControllerSettings(**{"rate_hz": control_rate_hz, **job.controller_overrides})
-    positioner = _model_positioner(job, profile, device, rig, rig_params)
-    runnable, _ = _runnable(job=job, profile=profile, device=device, rig_params=rig_params,
-                            positioner=positioner, controller=controller)
-    if positioner is None:
+def _stability(setup: RunSetup, runnable_ok: bool) -> dict[str, Any]:
+    """The coupled stability check of the set-up at the sequence's fastest ramp, or why it
+    was not checked."""
+    if setup.positioner is None:
         stability: dict[str, Any] = {
             "verdict": "not_checked",
             "reason": "the device has no simulation parameters: no model of its positioner"}
-    elif not runnable["ok"]:
+    elif not runnable_ok:
         stability = {"verdict": "not_checked",
                      "reason": "the model cannot run the job (see runnable)"}
     else:
-        seq = expand(parse_sequence(job.sequence), profile.run_deg)
+        seq = expand(setup.steps, setup.profile.run_deg)
         moving = (seq.kind == RAMP) & (seq.t1_s > seq.t0_s)
         speeds = np.abs(seq.phi1_deg - seq.phi0_deg)[moving] / (seq.t1_s - seq.t0_s)[moving]
         speed = float(speeds.max()) if len(speeds) else NOMINAL_SPEED_DEG_S
         try:
             stability = stability_check(
-                strategy=job.strategy, profile=profile, rig=rig_params,
-                positioner=positioner, controller=controller, speed_deg_s=speed).to_dict()
+                strategy=setup.strategy, profile=setup.profile, rig=setup.rig,
+                positioner=setup.positioner, controller=setup.controller,
+                speed_deg_s=speed).to_dict()
         except (ArithmeticError, ValueError, np.linalg.LinAlgError) as err:
             # parameters outside what the linear model can take: say so, never a 500
             stability = {"verdict": "not_checked",
@@ -158,15 +181,35 @@ def job_checks(session: Session, *, job: Job, rig: Rig, control_rate_hz: float) 
             for k in ("vector_margin", "tightest_hz", "small_gain_ratio"):
                 if not math.isfinite(stability[k]):
                     stability[k] = None
-        stability["speed_deg_s"] = speed
+        return {**stability, "speed_deg_s": speed}
+    return stability
+
+
+def _reach(profile: TorqueProfile, rig: RigParameters
+           ) -> tuple[float | None, ReachError | None]:
+    """The pressure the profile needs on the rig, and the ReachError when the rig cannot
+    reach it (the need is then None when no pressure reaches it: a dead centre of the rig
+    inside the run, or a need beyond floating point; JSON has no infinity)."""
     try:
-        needed: float | None = check_reach(profile, rig_params)
-        reach: dict[str, Any] = {"ok": True, "reasons": []}
+        return check_reach(profile, rig), None
     except ReachError as err:
-        needed = getattr(err, "pressure_needed_bar", None)
-        reach = {"ok": False, "reasons": [i.reason for i in err.issues]}
+        return getattr(err, "pressure_needed_bar", None), err
+
+
+def _checks(session: Session, jr: _JobRun) -> dict[str, Any]:
+    """The job checks of :func:`job_checks`, from the parts read once."""
+    setup, device = jr.setup, jr.device
+    sf = jr.job.safety_factor if jr.job.safety_factor is not None else DEFAULT_SAFETY_FACTOR
+    sizing = sizing_check(setup.profile.six_points(), rated_torque_nm=device.rated_torque_nm,
+                          max_allowable_torque_nm=device.max_allowable_torque_nm,
+                          safety_factor=sf).to_dict()
+    runnable, _ = _runnable(setup)
+    stability = _stability(setup, runnable["ok"])
+    needed, unreachable = jr.pressure_needed_bar, jr.unreachable
+    reach: dict[str, Any] = {"ok": unreachable is None, "reasons": [
+        i.reason for i in unreachable.issues] if unreachable is not None else []}
     reach.update(pressure_needed_bar=None if needed is None else round(needed, 1),
-                 pressure_limit_bar=rig_params.pressure_limit_bar)
+                 pressure_limit_bar=setup.rig.pressure_limit_bar)
     refused = [] if reach["ok"] else ["reach"]
     if not runnable["ok"]:
         refused.append("runnable")
@@ -174,95 +217,54 @@ def job_checks(session: Session, *, job: Job, rig: Rig, control_rate_hz: float) 
         refused.append("sizing")
     if stability["verdict"] == "unstable":
         refused.append("stability")
-    return {"rig": rig.name, "reach": reach, "runnable": runnable, "sizing": sizing,
-            "stability": stability, "calibration": cal_svc.state(session, rig),
+    return {"rig": jr.rig.name, "reach": reach, "runnable": runnable, "sizing": sizing,
+            "stability": stability, "calibration": cal_svc.state(session, jr.rig),
             "refused": refused}
 
 
-def build_snapshot(session: Session, *, job: Job, rig: Rig, control_rate_hz: float
-                   ) -> tuple[dict[str, Any], float]:
-    """What the run will run with, copied now so that later edits never change it; also the
-    sequence's duration. Raises InvalidError when the rig cannot reach the profile or the
-    model cannot run the job (``not_runnable``, naming the field)."""
-    prow = profiles_svc.get(session, job.profile_id)
-    profile = profiles_svc.to_torque_profile(prow)
-    device = session.get(Device, job.device_id)
-    assert device is not None  # the foreign key guarantees it
-    rig_params = rigs_svc.parameters_of(rig)
-    try:
-        pressure_needed = check_reach(profile, rig_params)
-    except ReachError as err:
-        # the pressure the profile needs; None when no pressure reaches it (a dead centre of
-        # the rig inside the run, or a need beyond floating point): JSON has no infinity
-        needed = getattr(err, "pressure_needed_bar", None)
-        raise InvalidError(
-            [Issue(("rig",), f"rig {rig.name!r}: {i.reason}") for i in err.issues],
-            type="rig_cannot_reach",
-            ctx={"rig": rig.name,
-                 "pressure_needed_bar": round(needed, 1) if needed is not None else None,
-                 "pressure_limit_bar": rig_params.pressure_limit_bar},
-        ) from err
-    steps = parse_sequence(job.sequence)
-    duration = expand(steps, profile.run_deg).duration_s
-    controller = ControllerSettings(**{"rate_hz": control_rate_hz, **job.controller_overrides})
-    _, issues = _runnable(job=job, profile=profile, device=device, rig_params=rig_params,
-                          positioner=_model_positioner(job, profile, device, rig, rig_params),
-                          controller=controller)
-    _refuse_unrunnable(job, rig, issues)
+def job_checks(session: Session, *, job: Job, rig: Rig, control_rate_hz: float) -> dict:
+    """The checks of a run of ``job`` on ``rig`` (issue 7): whether the rig reaches the
+    profile within its pressure limit, sizing of the device against the profile's six
+    points, the coupled stability check, the rig's calibration state, and what of it refuses
+    the run (``reach`` and ``runnable`` always; ``sizing`` and ``stability`` unless
+    overridden). ``runnable``: whether the model can run it at all (the emulation floor of
+    the profile's torque, parameters the model cannot start with; issue 14)."""
+    return _checks(session, _job_run(session, job=job, rig=rig,
+                                     control_rate_hz=control_rate_hz))
+
+
+def _snapshot(jr: _JobRun, *, duration_s: float, checks: dict[str, Any]) -> RunSnapshot:
+    """What the run will run with, copied now so that later edits never change it."""
+    job, prow, device, rig, setup = jr.job, jr.profile_row, jr.device, jr.rig, jr.setup
     criteria = Criteria.model_validate(job.criteria)
-    snapshot = {
-        "snapshot_version": SNAPSHOT_VERSION,
-        "software_version": SOFTWARE_VERSION,
-        "dbc_version": None,
-        "strategy": job.strategy,
-        "job": {"id": job.id, "name": job.name, "revision": job.revision},
-        "profile": {"id": prow.id, "version": prow.version, "run_deg": prow.run_deg,
-                    "max_torque_nm": prow.max_torque_nm, "six_points_nm": prow.six_points_nm,
-                    **profile.to_dict()},
-        "device": {
-            "id": device.id, "serial": device.serial, "model": device.model,
-            "manufacturer": device.manufacturer, "actuator_type": device.actuator_type,
-            "rated_torque_nm": device.rated_torque_nm,
-            "max_allowable_torque_nm": device.max_allowable_torque_nm,
-            "supply_pressure_bar": device.supply_pressure_bar,
-            "simulation": device.simulation, "revision": device.revision,
-        },
-        "sequence": {"steps": job.sequence, "duration_s": duration},
-        "criteria": criteria.model_dump(mode="json", exclude_none=True),
-        "criteria_text": [str(c) for c in criteria.items()],
-        "controller": controller.model_dump(mode="json"),
-        "controller_overrides": job.controller_overrides,
-        "rig": {"id": rig.id, "name": rig.name, "simulated": rig.simulated,
-                "parameters": rig_params.model_dump(mode="json")},
-        "pressure_needed_bar": pressure_needed,
-        "safety_factor": job.safety_factor if job.safety_factor is not None
+    return RunSnapshot(
+        software_version=SOFTWARE_VERSION, strategy=job.strategy,
+        job=JobPart(id=job.id, name=job.name, revision=job.revision),
+        profile=ProfilePart(id=prow.id, version=prow.version, run_deg=prow.run_deg,
+                            max_torque_nm=prow.max_torque_nm, six_points_nm=prow.six_points_nm,
+                            **setup.profile.to_dict()),
+        device=DevicePart(
+            id=device.id, serial=device.serial, model=device.model,
+            manufacturer=device.manufacturer, actuator_type=device.actuator_type,
+            rated_torque_nm=device.rated_torque_nm,
+            max_allowable_torque_nm=device.max_allowable_torque_nm,
+            supply_pressure_bar=device.supply_pressure_bar, simulation=device.simulation,
+            revision=device.revision),
+        sequence=SequencePart(steps=job.sequence, duration_s=duration_s),
+        criteria=criteria.model_dump(mode="json", exclude_none=True),
+        criteria_text=[str(c) for c in criteria.items()],
+        controller=setup.controller, controller_overrides=job.controller_overrides,
+        rig=RigPart(id=rig.id, name=rig.name, simulated=rig.simulated, parameters=setup.rig),
+        pressure_needed_bar=jr.pressure_needed_bar,
+        safety_factor=job.safety_factor if job.safety_factor is not None
         else DEFAULT_SAFETY_FACTOR,
-    }
-    return snapshot, duration
+        checks=checks, calibration=checks["calibration"])
 
 
-def queue(session: Session, *, job_id: int, rig_name: str | None, control_rate_hz: float,
-          operator: str | None = None, override_sizing: bool = False,
-          override_stability: bool = False, override_reason: str | None = None) -> Run:
-    """Queue a run. Refused (422) when the rig cannot reach the profile, when the device is
-    undersized (unless ``override_sizing``) or the job is predicted unstable (unless
-    ``override_stability``); overrides are recorded in the snapshot (and audited by the
-    route)."""
-    job = jobs_svc.get(session, job_id)
-    if job.retired:
-        raise InvalidError([Issue(("job_id",), f"job {job_id} is retired")], where="path")
-    # retired means out of service: no new run through an old job either
-    for kind, model, key in (("profile", Profile, job.profile_id),
-                             ("device", Device, job.device_id)):
-        ref = session.get(model, key)
-        if ref is not None and ref.retired:
-            raise InvalidError([Issue(("job_id",), f"job {job_id} uses {kind} {key}, which is "
-                                      f"retired (restore it, or edit the job)")],
-                               where="path", type="retired")
-    rig = _pick_rig(session, rig_name)
-    snapshot, duration = build_snapshot(session, job=job, rig=rig,
-                                        control_rate_hz=control_rate_hz)
-    checks = job_checks(session, job=job, rig=rig, control_rate_hz=control_rate_hz)
+def _refuse_checks(checks: dict[str, Any], *, override_sizing: bool,
+                   override_stability: bool) -> list[str]:
+    """422 ``undersized_device`` or ``unstable_job`` unless overridden; the checks that
+    were overridden."""
     sizing, stab = checks["sizing"], checks["stability"]
     if not sizing["ok"] and not override_sizing:
         raise InvalidError(
@@ -278,16 +280,46 @@ def queue(session: Session, *, job_id: int, rig_name: str | None, control_rate_h
                    f"run at {where['opening_deg']:.0f} deg, {where['pressure_bar']:.0f} bar); "
                    "queue with override_stability and override_reason to run anyway")],
             type="unstable_job", ctx={"stability": stab})
-    overrides = [n for n, on in (("sizing", override_sizing and not sizing["ok"]),
-                                 ("stability", override_stability
-                                  and stab["verdict"] == "unstable")) if on]
-    snapshot["checks"] = {**checks, "overridden": overrides,
-                          "override_reason": override_reason if overrides else None}
-    snapshot["calibration"] = checks["calibration"]
+    return [n for n, on in (("sizing", override_sizing and not sizing["ok"]),
+                            ("stability", override_stability
+                             and stab["verdict"] == "unstable")) if on]
+
+
+def queue(session: Session, *, job_id: int, rig_name: str | None, control_rate_hz: float,
+          operator: str | None = None, override_sizing: bool = False,
+          override_stability: bool = False, override_reason: str | None = None) -> Run:
+    """Queue a run with its snapshot. Refused (422) when the rig cannot reach the profile or
+    the model cannot run the job (``not_runnable``, naming the field), when the device is
+    undersized (unless ``override_sizing``) or the job is predicted unstable (unless
+    ``override_stability``); overrides are recorded in the snapshot (and audited by the
+    route)."""
+    job = jobs_svc.get(session, job_id)
+    if job.retired:
+        raise InvalidError([Issue(("job_id",), f"job {job_id} is retired")], where="path")
+    # retired means out of service: no new run through an old job either
+    for kind, model, key in (("profile", Profile, job.profile_id),
+                             ("device", Device, job.device_id)):
+        ref = session.get(model, key)
+        if ref is not None and ref.retired:
+            raise InvalidError([Issue(("job_id",), f"job {job_id} uses {kind} {key}, which is "
+                                      f"retired (restore it, or edit the job)")],
+                               where="path", type="retired")
+    rig = _pick_rig(session, rig_name)
+    jr = _job_run(session, job=job, rig=rig, control_rate_hz=control_rate_hz,
+                  refuse_unreachable=True)
+    assert jr.pressure_needed_bar is not None  # reachable: a finite need
+    duration = expand(jr.setup.steps, jr.setup.profile.run_deg).duration_s
+    _refuse_unrunnable(job, rig, _runnable(jr.setup)[1])
+    checks = _checks(session, jr)
+    overrides = _refuse_checks(checks, override_sizing=override_sizing,
+                               override_stability=override_stability)
+    checks = {**checks, "overridden": overrides,
+              "override_reason": override_reason if overrides else None}
+    snapshot = _snapshot(jr, duration_s=duration, checks=checks)
     run = Run(job_id=job.id, profile_id=job.profile_id, device_id=job.device_id, rig_id=rig.id,
               status="queued", strategy=job.strategy, operator=operator,
               software_version=SOFTWARE_VERSION, expected_duration_s=duration,
-              snapshot=snapshot, queued_at=utcnow())
+              snapshot=snapshot.stored(), queued_at=utcnow())
     session.add(run)
     session.flush()
     return run

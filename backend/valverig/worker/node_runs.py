@@ -17,7 +17,7 @@ from sqlalchemy import Engine, select
 
 from ..db.models import Run
 from ..physics.simulate import RunSpec
-from ..snapshot import rig_name, run_spec
+from ..snapshot import read_snapshot
 
 
 class NodeSetupError(RuntimeError):
@@ -42,12 +42,16 @@ class SnapshotLoader:
                                  f"{str(err).splitlines()[0]}") from err
         if snapshot is None:
             raise NodeSetupError(f"run {run_id} does not exist in the database")
-        for_rig = rig_name(snapshot)
-        if for_rig is not None and for_rig != self.rig:
-            raise NodeSetupError(f"run {run_id} was queued for rig {for_rig!r}, not for this "
-                                 f"node's rig {self.rig!r}")
         try:
-            return run_spec(snapshot, seed=seed)
+            snap = read_snapshot(snapshot)
+        except Exception as err:
+            raise NodeSetupError(f"run {run_id}: its snapshot cannot be read: "
+                                 f"{type(err).__name__}: {err}") from err
+        if snap.rig.name is not None and snap.rig.name != self.rig:
+            raise NodeSetupError(f"run {run_id} was queued for rig {snap.rig.name!r}, not for "
+                                 f"this node's rig {self.rig!r}")
+        try:
+            return snap.setup().run_spec(seed=seed)
         except Exception as err:
             raise NodeSetupError(f"run {run_id}: its snapshot cannot be simulated: "
                                  f"{type(err).__name__}: {err}") from err

@@ -26,7 +26,7 @@ from ..db.migrate import current_revision, head_revision
 from ..db.models import Run
 from ..db.session import make_engine
 from ..physics.simulate import warm_up
-from ..snapshot import run_spec
+from ..snapshot import read_snapshot
 from .node_runs import raise_priority
 from .orphans import default_spool_dir, log_dirs, sweep
 from .rig import CanRig
@@ -148,12 +148,6 @@ class _Patient:
     def store_artifact(self, run_id: int, kind: str, data: bytes, media_type: str) -> None:
         with_database(lambda: self._store.store_artifact(run_id, kind, data, media_type),
                       f"store {kind}", stop=threading.Event())
-
-
-def spec_from_snapshot(snapshot: dict, *, seed: int = 1):
-    """The run as the physics package describes it (controllers, sequence, rig; for a
-    simulated rig also the device's simulation parameters)."""
-    return run_spec(snapshot, seed=seed)
 
 
 class Worker:
@@ -305,23 +299,20 @@ class Worker:
                  f", verdict {out.verdict}" if out.verdict else "")
 
     def _execute(self, claimed) -> Outcome:
-        snap = claimed.snapshot
         try:
-            spec = spec_from_snapshot(snap, seed=self.opts.seed)
+            snap = read_snapshot(claimed.snapshot)
+            spec = snap.setup().run_spec(seed=self.opts.seed)
         except Exception as err:
             return Outcome("aborted", None, f"snapshot not runnable: {err}", None, [], 0, None,
                            0.0)
         log.info("run %s on %s: %s, %s", claimed.run_id, self.opts.rig, spec.strategy,
                  spec.profile.name if spec.profile else "")
-        device = snap.get("device") or {}
         return self.executor.execute(
             claimed.run_id, spec, _Patient(self.store, self.spool_dir),
-            criteria=snap.get("criteria"),
-            device_max_torque_nm=device.get("max_allowable_torque_nm"),
-            device_rated_torque_nm=device.get("rated_torque_nm"),
-            # a simulated rig runs a positioner model even without device parameters
-            device_simulated=bool((snap.get("rig") or {}).get("simulated"))
-            or bool(device.get("simulation")))
+            criteria=snap.criteria,
+            device_max_torque_nm=snap.device.max_allowable_torque_nm,
+            device_rated_torque_nm=snap.device.rated_torque_nm,
+            device_simulated=snap.device_simulated)
 
     def _record(self, run_id: int, out: Outcome) -> None:
         """Store the run's outcome (waiting for a restarting database). A run this worker no
