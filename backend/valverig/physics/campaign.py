@@ -19,7 +19,6 @@ Nothing here knows of SQL, HTTP or Dask: :func:`run_chunk` is a pure function of
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -31,6 +30,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from . import robustness as rb
 from .parameters import ControllerSettings, PositionerParameters, RigParameters
 from .profiles import TorqueProfile, profile_from_dict
+from .robustness_tables import UnitResult, finite_or_none, verdict_tables
 from .sequence import dump_sequence, parse_sequence
 from .simulate import simulate, simulate_batch
 
@@ -214,14 +214,6 @@ def normalise_sequence(steps: Sequence[Mapping[str, Any]]) -> list[dict[str, Any
     return dump_sequence(parse_sequence(list(steps)))
 
 
-# one unit's outcome: [index, e_rms_pct (None when not finite), e_max_pct, stable]
-UnitResult = list[Any]
-
-
-def _num(v: float) -> float | None:
-    return float(v) if math.isfinite(v) else None
-
-
 def run_chunk(definition: Mapping[str, Any], start: int, stop: int, *,
               threads: int = 1) -> list[UnitResult]:
     """Simulate units ``start`` .. ``stop - 1`` of the campaign's plan (metrics only, no
@@ -236,7 +228,8 @@ def run_chunk(definition: Mapping[str, Any], start: int, stop: int, *,
     out: list[UnitResult] = []
     for i, res in zip(range(start, stop), results, strict=True):
         m = res.metrics
-        out.append([i, _num(m.torque_rms_error_pct), _num(m.torque_peak_error_pct),
+        out.append([i, finite_or_none(m.torque_rms_error_pct),
+                    finite_or_none(m.torque_peak_error_pct),
                     bool(m.stable)])
     return out
 
@@ -257,108 +250,25 @@ def nominal_traces(definition: Mapping[str, Any]) -> dict[str, dict[str, np.ndar
     return out
 
 
-def _pct(a: np.ndarray, q: float) -> float | None:
-    return float(np.percentile(a, q)) if len(a) else None
-
-
-def _box(deg_pct: np.ndarray) -> dict[str, float | None]:
-    if not len(deg_pct):
-        return {"min": None, "q1": None, "median": None, "q3": None, "p95": None, "max": None}
-    return {"min": float(deg_pct.min()), "q1": _pct(deg_pct, 25), "median": _pct(deg_pct, 50),
-            "q3": _pct(deg_pct, 75), "p95": _pct(deg_pct, 95), "max": float(deg_pct.max())}
-
-
 def summarise(definition: CampaignDefinition, results: Mapping[int, UnitResult]) -> dict:
-    """The campaign's tables from the unit results available so far (``results`` by unit
-    index). With every unit present, the numbers are those of :func:`robustness.summarise`
-    for the same study (same verdicts, degradations, medians, p95s, worst ratios); rows whose
-    nominal or extremes are still missing have no verdict yet."""
-    jobs = definition.jobs
+    """The campaign's tables (:func:`~valverig.physics.robustness_tables.verdict_tables`)
+    from the unit results available so far (``results`` by unit index), each row with its
+    key, distribution and extreme factors. With every unit present, the numbers are those of
+    :func:`robustness.summarise` for the same study; rows whose nominal or extremes are
+    still missing have no verdict yet."""
     strategies = tuple(definition.strategies)
-    by_row: dict[tuple[int, str], list[tuple[rb.Job, UnitResult]]] = {}
-    for i, j in enumerate(jobs):
-        r = results.get(i)
-        if r is not None:
-            by_row.setdefault((j.row, j.strategy), []).append((j, r))
-    nominal: dict[str, dict | None] = {}
-    for s in strategies:
-        rs = [r for _, r in by_row.get((-1, s), [])]
-        if len(rs) < len(rb.EXTREME_SEEDS) or any(r[1] is None for r in rs):
-            nominal[s] = None if len(rs) < len(rb.EXTREME_SEEDS) else {
-                "torque_rms_error_pct": None, "torque_peak_error_pct": None,
-                "seeds": list(rb.EXTREME_SEEDS), "stable": False}
-            continue
-        nominal[s] = {
-            "torque_rms_error_pct": float(np.mean([r[1] for r in rs])),
-            "torque_peak_error_pct": float(np.mean([r[2] if r[2] is not None else math.nan
-                                                    for r in rs])),
-            "seeds": list(rb.EXTREME_SEEDS),
-            "stable": all(bool(r[3]) for r in rs),
-        }
-    rows_out = []
-    agree = total = 0
-    for ri, row in enumerate(definition.rows):
-        srow = definition.study_rows[ri]
-        entry: dict[str, Any] = {"key": row.key, "table": row.table, "parameter": srow.parameter,
-                                 "perturbation": srow.perturbation,
-                                 "paper": dict(row.paper or {}),
-                                 "distribution": {"kind": row.distribution, "low": row.low,
-                                                  "high": row.high},
-                                 "extreme_factors": list(row.extremes)}
-        for s in strategies:
-            nom = nominal.get(s)
-            e_nom = nom["torque_rms_error_pct"] if nom else None
-            mine = by_row.get((ri, s), [])
-            extremes = []
-            complete = e_nom is not None
-            worst_deg, worst_inc, any_unstable = -math.inf, -math.inf, False
-            for e_idx, f in enumerate(row.extremes):
-                ev = [r for j, r in mine if j.kind == "extreme" and j.index == e_idx]
-                if len(ev) < len(rb.EXTREME_SEEDS):
-                    complete = False
-                    extremes.append({"factor": f, "torque_rms_error_pct": None,
-                                     "degradation_pct": None, "unstable": None})
-                    continue
-                vals = [r[1] if r[1] is not None else math.nan for r in ev]
-                e_mean = float(np.mean(vals))
-                unst = any(not r[3] for r in ev)
-                any_unstable |= unst
-                deg = e_mean / e_nom - 1.0 if e_nom else math.nan
-                extremes.append({"factor": f, "torque_rms_error_pct": _num(e_mean),
-                                 "degradation_pct": _num(100 * deg), "unstable": unst})
-                if deg > worst_deg:
-                    worst_deg, worst_inc = deg, e_mean - e_nom
-            samples = [r for j, r in mine if j.kind == "sample"]
-            ok = [r[1] for r in samples if r[3] and r[1] is not None and math.isfinite(r[1])]
-            ratios = np.array([v / e_nom for v in ok]) if e_nom else np.array([])
-            n_unst = sum(1 for r in samples if not r[3])
-            v = rb.verdict(worst_deg, worst_inc, any_unstable) if complete else None
-            deg_pct = 100.0 * (ratios - 1.0)
-            paper_v = (row.paper or {}).get(s)
-            entry[s] = {
-                "degradation_pct": _num(100 * worst_deg) if complete else None,
-                "verdict": v,
-                "paper_verdict": paper_v,
-                "agrees_with_paper": (v == paper_v) if (v and paper_v) else None,
-                "extremes": extremes,
-                "samples": len(samples),
-                "samples_planned": definition.samples_per_row,
-                "unstable_count": n_unst,
-                "unstable_fraction": n_unst / len(samples) if samples else 0.0,
-                "ratio_median": float(np.median(ratios)) if len(ratios) else None,
-                "ratio_p95": float(np.percentile(ratios, 95)) if len(ratios) else None,
-                "ratio_worst": float(ratios.max()) if len(ratios) else None,
-                "degradation_median_pct": _pct(deg_pct, 50),
-                "degradation_p95_pct": _pct(deg_pct, 95),
-                "degradation_worst_pct": float(deg_pct.max()) if len(deg_pct) else None,
-                "box_degradation_pct": _box(deg_pct),
-            }
-            if v is not None and paper_v:
-                total += 1
-                agree += int(v == paper_v)
-        rows_out.append(entry)
-    return {"rows": rows_out, "nominal": nominal, "agreement": {"agree": agree, "of": total},
-            "units_done": len(results), "units_total": len(jobs)}
+    tables = verdict_tables(definition.jobs, results, strategies, definition.study_rows,
+                            samples_planned=definition.samples_per_row)
+    rows = []
+    for row, entry in zip(definition.rows, tables["rows"], strict=True):
+        rows.append({"key": row.key, "table": entry["table"], "parameter": entry["parameter"],
+                     "perturbation": entry["perturbation"], "paper": entry["paper"],
+                     "distribution": {"kind": row.distribution, "low": row.low,
+                                      "high": row.high},
+                     "extreme_factors": list(row.extremes),
+                     **{s: entry[s] for s in strategies}})
+    return {**tables, "rows": rows, "units_done": len(results),
+            "units_total": len(definition.jobs)}
 
 
 @dataclass(frozen=True)

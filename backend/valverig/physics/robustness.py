@@ -22,11 +22,12 @@ import numpy as np
 from .parameters import ControllerSettings, PositionerParameters, RigParameters
 from .profiles import TorqueProfile, builtin_profile, pressure_needs
 from .record import SimOptions
+from .robustness_tables import EXTREME_SEEDS, VERDICTS, verdict, verdict_tables
 from .sequence import Step, default_sequence
 from .simulate import RunSpec, SimResult, simulate_batch
 
-VERDICTS = ("robust", "less_sensitive", "sensitive", "very_sensitive")
-EXTREME_SEEDS = (1, 2, 3)
+__all__ = ["EXTREME_SEEDS", "ROWS", "VERDICTS", "Base", "Job", "Row", "plan", "plan_jobs",
+           "run_study", "summarise", "total_runs", "verdict"]
 
 
 @dataclass(frozen=True)
@@ -154,19 +155,6 @@ ROWS: tuple[Row, ...] = (
 )
 
 
-def verdict(degradation: float, abs_increase_pct: float, unstable: bool) -> str:
-    """Verdict band of physics.md sec. 8.6 (degradation as a fraction of the nominal)."""
-    if unstable or not math.isfinite(degradation):
-        return "very_sensitive"
-    if degradation < 0.25 or abs_increase_pct < 0.25:
-        return "robust"
-    if degradation < 0.5:
-        return "less_sensitive"
-    if degradation <= 2.0:
-        return "sensitive"
-    return "very_sensitive"
-
-
 def _with_seed(spec: RunSpec, seed: int) -> RunSpec:
     return RunSpec(strategy=spec.strategy, profile=spec.profile, rig=spec.rig,
                    positioner=spec.positioner, controller=spec.controller,
@@ -187,8 +175,6 @@ class Job:
     factor: float | None
     seed: int
 
-
-_Job = Job
 
 
 def plan_jobs(samples: int, seed: int, strategies: tuple[str, ...],
@@ -227,67 +213,26 @@ def plan(samples: int, seed: int, strategies: tuple[str, ...], base: Base,
     return jobs, [job_spec(j, base, rows) for j in jobs]
 
 
-def _e(res: SimResult) -> tuple[float, bool]:
-    m = res.metrics
-    return m.torque_rms_error_pct, not m.stable
+# the CLI's tables: each row's and each cell's keys, in this order
+_CLI_ROW = ("table", "parameter", "perturbation", "paper")
+_CLI_CELL = ("degradation_pct", "verdict", "extremes", "samples", "unstable_count",
+             "unstable_fraction", "ratio_median", "ratio_p95", "ratio_worst")
 
 
-def summarise(jobs: list[_Job], results: list[SimResult], strategies: tuple[str, ...],
+def summarise(jobs: list[Job], results: list[SimResult], strategies: tuple[str, ...],
               rows: tuple[Row, ...] = ROWS) -> dict:
-    nominal: dict[str, dict] = {}
-    for s in strategies:
-        rs = [res for j, res in zip(jobs, results, strict=True) if j.row == -1 and j.strategy == s]
-        e = [r.metrics.torque_rms_error_pct for r in rs]
-        nominal[s] = {
-            "torque_rms_error_pct": float(np.mean(e)),
-            "torque_peak_error_pct": float(np.mean([r.metrics.torque_peak_error_pct for r in rs])),
-            "seeds": list(EXTREME_SEEDS),
-            "stable": all(r.metrics.stable for r in rs),
-        }
-    out_rows = []
-    agree = 0
-    total = 0
-    for r, row in enumerate(rows):
-        entry: dict = {"table": row.table, "parameter": row.parameter,
-                       "perturbation": row.perturbation, "paper": row.paper}
-        for s in strategies:
-            e_nom = nominal[s]["torque_rms_error_pct"]
-            mine = [(j, res) for j, res in zip(jobs, results, strict=True)
-                    if j.row == r and j.strategy == s]
-            worst_deg = -math.inf
-            worst_inc = -math.inf
-            any_unstable = False
-            extremes = []
-            for e_idx, f in enumerate(row.extremes):
-                ev = [_e(res) for j, res in mine if j.kind == "extreme" and j.index == e_idx]
-                e_mean = float(np.mean([v for v, _ in ev]))
-                unst = any(u for _, u in ev)
-                any_unstable |= unst
-                deg = e_mean / e_nom - 1.0
-                extremes.append({"factor": f, "torque_rms_error_pct": e_mean,
-                                 "degradation_pct": 100 * deg, "unstable": unst})
-                if deg > worst_deg:
-                    worst_deg, worst_inc = deg, e_mean - e_nom
-            samples = [_e(res) for j, res in mine if j.kind == "sample"]
-            ratios = np.array([v / e_nom for v, u in samples if not u and math.isfinite(v)])
-            n_unst = sum(1 for _, u in samples if u)
-            v = verdict(worst_deg, worst_inc, any_unstable)
-            entry[s] = {
-                "degradation_pct": 100 * worst_deg,
-                "verdict": v,
-                "extremes": extremes,
-                "samples": len(samples),
-                "unstable_count": n_unst,
-                "unstable_fraction": n_unst / len(samples) if samples else 0.0,
-                "ratio_median": float(np.median(ratios)) if len(ratios) else None,
-                "ratio_p95": float(np.percentile(ratios, 95)) if len(ratios) else None,
-                "ratio_worst": float(ratios.max()) if len(ratios) else None,
-            }
-            total += 1
-            agree += int(v == row.paper[s])
-        out_rows.append(entry)
-    return {"rows": out_rows, "nominal": nominal,
-            "agreement": {"agree": agree, "of": total}}
+    """The study's tables (:func:`~valverig.physics.robustness_tables.verdict_tables`) from
+    every run's result, as ``valverig robustness`` prints them: the numbers as computed
+    (not finite ones too), each cell with the verdict, the extremes and the samples."""
+    outcomes = {i: [i, r.metrics.torque_rms_error_pct, r.metrics.torque_peak_error_pct,
+                    bool(r.metrics.stable)] for i, r in enumerate(results)}
+    if len(outcomes) != len(jobs):
+        raise ValueError(f"{len(results)} results for a plan of {len(jobs)} runs")
+    tables = verdict_tables(jobs, outcomes, strategies, rows, finite_only=False)
+    tables["rows"] = [{**{k: e[k] for k in _CLI_ROW},
+                       **{s: {k: e[s][k] for k in _CLI_CELL} for s in strategies}}
+                      for e in tables["rows"]]
+    return tables
 
 
 def run_study(samples: int = 20, seed: int = 1,
