@@ -42,7 +42,7 @@ from contextlib import asynccontextmanager, contextmanager
 from typing import Any, Generic, TypeVar
 
 from valverig.db.errors import ThrottledError, UnavailableError
-from valverig.physics.errors import Issue
+from valverig.errors import Issue
 
 AUTH_CONNECTIONS = 4  # half for credentials accepted before, half for the others
 LOOKUP_WAIT_S = 5.0

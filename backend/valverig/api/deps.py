@@ -15,7 +15,7 @@ from valverig.config import Settings
 from valverig.db import accounts
 from valverig.db.errors import InvalidError
 from valverig.db.session import begin_write
-from valverig.physics.errors import Issue
+from valverig.errors import Issue
 
 from .audit_trail import write_pending
 

@@ -20,7 +20,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
 from valverig.db.errors import ServiceError
-from valverig.physics.errors import Issue
+from valverig.errors import Issue
 
 log = logging.getLogger("valverig.api")
 

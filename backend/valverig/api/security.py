@@ -48,7 +48,7 @@ from valverig.auth.roles import RANK, ROLES, Role, at_least
 from valverig.config import is_loopback
 from valverig.db import accounts
 from valverig.db.errors import ForbiddenError, UnauthorizedError
-from valverig.physics.errors import Issue
+from valverig.errors import Issue
 
 from . import audit_trail
 from .audit_trail import client_address, request_now

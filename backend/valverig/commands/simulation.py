@@ -17,7 +17,8 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from rich.table import Table
 
 from ..config import get_settings
-from ..physics.errors import Issue, PhysicsError
+from ..errors import Issue
+from ..physics.errors import PhysicsError
 
 err_console = Console(stderr=True)
 out_console = Console()

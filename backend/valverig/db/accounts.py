@@ -20,7 +20,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from valverig.auth import credentials, passwords, throttle
 from valverig.auth.principal import Principal
 from valverig.auth.roles import ROLES, at_least, lower
-from valverig.physics.errors import Issue
+from valverig.errors import Issue
 
 from . import audit
 from .errors import (

@@ -7,7 +7,7 @@ import hashlib
 from sqlalchemy import select
 from sqlalchemy.orm import Session, undefer
 
-from valverig.physics.errors import Issue
+from valverig.errors import Issue
 
 from .errors import InvalidError, NotFoundError
 from .models import Run, RunArtifact, utcnow

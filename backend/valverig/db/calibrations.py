@@ -16,7 +16,7 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from valverig.physics.errors import Issue
+from valverig.errors import Issue
 
 from . import rigs as rigs_svc
 from .errors import InvalidError

@@ -22,8 +22,9 @@ from pydantic import ValidationError
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session, undefer
 
+from valverig.errors import Issue
 from valverig.physics import campaign as pc
-from valverig.physics.errors import Issue, PhysicsError, ProfileError, ReachError, SequenceError
+from valverig.physics.errors import PhysicsError, ProfileError, ReachError, SequenceError
 from valverig.physics.parameters import ControllerSettings, RigParameters
 from valverig.physics.profiles import BUILTIN_SCALES, builtin_profile, check_reach, fmt_number
 from valverig.physics.sequence import expand
@@ -33,7 +34,7 @@ from valverig.version import SOFTWARE_VERSION
 from . import profiles as profiles_svc
 from . import rigs as rigs_svc
 from .common import issues_from_validation
-from .errors import ConflictError, InvalidError, NotFoundError
+from .errors import ConflictError, InvalidError, NotFoundError, invalid
 from .models import CAMPAIGN_TERMINAL, Campaign, CampaignChunk, Device, Job, Profile, utcnow
 
 DEFAULT_CHUNK_SIZE = 8
@@ -225,7 +226,7 @@ def prepare(session: Session, *, description: str = "", profile_id: int | None,
                               sequence=seq)
         expand(setup.steps, profile.run_deg)
     except SequenceError as err:
-        raise InvalidError([Issue(("sequence", *i.loc), i.reason) for i in err.issues]) from err
+        raise invalid(err, "sequence") from err
     except (ValidationError, TypeError) as err:
         raise InvalidError([Issue(("device_id",), f"device {device_id}: its simulation "
                                   f"parameters are not usable: {err}")]) from err
@@ -233,8 +234,7 @@ def prepare(session: Session, *, description: str = "", profile_id: int | None,
         field = ("rig_parameters", "nominal_torque_nm") if rig_parameters and \
             "nominal_torque_nm" in rig_parameters else \
             ("profile_id",) if profile_id is not None else ("rig",)
-        raise InvalidError([Issue(field, i.reason) for i in err.issues],
-                           type="no_simulated_actuator") from err
+        raise invalid(err, at=field, type="no_simulated_actuator") from err
     rows = resolve_rows(perturbations)
     try:
         definition = pc.CampaignDefinition(

@@ -6,7 +6,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from valverig.physics.errors import Issue
+from valverig.errors import Issue
 
 from .errors import ConflictError
 

@@ -18,7 +18,7 @@ from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from valverig.physics.errors import Issue
+from valverig.errors import Issue
 from valverig.physics.parameters import PositionerParameters
 
 from .common import check_revision

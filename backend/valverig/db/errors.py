@@ -1,6 +1,6 @@
 """Errors of the service layer; the API maps each to one HTTP status.
 
-    ServiceError
+    ServiceError (valverig.errors.ValverigError)
      ├── NotFoundError     the addressed resource does not exist        -> 404
      ├── ConflictError     duplicate key, stale If-Match, wrong state    -> 409
      ├── InvalidError      the input is invalid (carries physics Issues) -> 422
@@ -12,29 +12,27 @@
      └── UnavailableError  the service is saturated; retry (Retry-After)  -> 503
 
 ``loc`` paths are relative to the request body (``("sequence", 0, "target_deg")``); the API
-prefixes them with ``"body"``, ``"query"`` or ``"path"``.
+prefixes them with ``"body"``, ``"query"`` or ``"path"``. A physics error becomes a 422 in
+one way, :func:`invalid`.
 """
 
 from __future__ import annotations
 
-from valverig.physics.errors import Issue
+from valverig.errors import Issue, ValverigError
 
 
-class ServiceError(Exception):
+class ServiceError(ValverigError):
     status_code = 400
     type = "error"
 
     def __init__(self, issues: list[Issue] | str, *, where: str = "body",
                  type: str | None = None, ctx: dict | None = None):
-        if isinstance(issues, str):
-            issues = [Issue((), issues)]
-        self.issues = issues
+        super().__init__(issues)
         self.where = where
         if type is not None:
             self.type = type
         self.ctx = ctx
         self.headers: dict[str, str] | None = None
-        super().__init__("; ".join(str(i) for i in issues))
 
 
 class NotFoundError(ServiceError):
@@ -60,6 +58,18 @@ class TooLargeError(ServiceError):
 def prefixed(issues: list[Issue], *prefix: str | int) -> list[Issue]:
     """The issues with ``prefix`` put in front of their loc."""
     return [Issue((*prefix, *i.loc), i.reason, i.line, i.column) for i in issues]
+
+
+def invalid(err: ValverigError, *prefix: str | int, at: tuple[str | int, ...] | None = None,
+            says: str = "", where: str = "body", type: str | None = None,
+            ctx: dict | None = None) -> InvalidError:
+    """The 422 of a physics error (raise it ``from err``): each issue located in the
+    request at ``prefix`` + its own loc, or at ``at`` instead of its loc (a field of the
+    request that the model's input came from), its reason after ``says`` (``"job 3: "``); a
+    CSV issue keeps its line and column."""
+    return InvalidError([Issue(at if at is not None else (*prefix, *i.loc), says + i.reason,
+                               i.line, i.column) for i in err.issues],
+                        where=where, type=type, ctx=ctx)
 
 
 class UnauthorizedError(ServiceError):

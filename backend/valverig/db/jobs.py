@@ -15,12 +15,13 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, defer
 
 from valverig.criteria import Criteria
-from valverig.physics.errors import Issue, SequenceError
+from valverig.errors import Issue
+from valverig.physics.errors import SequenceError
 from valverig.physics.parameters import ControllerSettings
 from valverig.physics.sequence import Step, dump_sequence, expand
 
 from .common import check_revision, issues_from_validation
-from .errors import InvalidError, NotFoundError
+from .errors import InvalidError, NotFoundError, invalid
 from .models import Device, Job, Profile, utcnow
 
 
@@ -60,7 +61,7 @@ def summarise_sequence(sequence: list[Step], run_deg: float) -> SequenceSummary:
     try:
         seq = expand(sequence, run_deg)
     except SequenceError as err:
-        raise InvalidError([Issue(("sequence", *i.loc), i.reason) for i in err.issues]) from err
+        raise invalid(err, "sequence") from err
     return SequenceSummary(len(sequence), seq.n, seq.duration_s)
 
 
@@ -152,6 +153,6 @@ def preview(session: Session, *, profile_id: int, sequence: list[Step]) -> dict[
     try:
         seq = expand(sequence, profile.run_deg)
     except SequenceError as err:
-        raise InvalidError([Issue(("sequence", *i.loc), i.reason) for i in err.issues]) from err
+        raise invalid(err, "sequence") from err
     return {"duration_s": seq.duration_s, "n_segments": seq.n,
             "segments": seq.summary(limit=2000)}

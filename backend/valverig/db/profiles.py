@@ -10,7 +10,8 @@ from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, undefer
 
-from valverig.physics.errors import Issue, ProfileError
+from valverig.errors import Issue
+from valverig.physics.errors import ProfileError
 from valverig.physics.profiles import (
     MAX_CSV_ROWS,
     MAX_POINTS,
@@ -22,7 +23,7 @@ from valverig.physics.profiles import (
 )
 
 from . import tracecodec
-from .errors import ConflictError, InvalidError, NotFoundError, TooLargeError
+from .errors import ConflictError, InvalidError, NotFoundError, TooLargeError, invalid
 from .models import Profile
 
 MAX_NAME_LEN = 200
@@ -57,7 +58,7 @@ def build_profile(
         return make_profile(name, opening_angle_deg, opening_torque_nm, closing_angle_deg,
                             closing_torque_nm, description=description, valve_type=valve_type)
     except ProfileError as err:
-        raise InvalidError(err.issues) from err
+        raise invalid(err) from err
 
 
 def build_profile_from_csv(
@@ -87,7 +88,7 @@ def build_profile_from_csv(
                     f"value), more than the limit of {MAX_POINTS} points per run")])
         return profile_from_csv_runs(runs, name, description=description, valve_type=valve_type)
     except ProfileError as err:
-        raise InvalidError(err.issues, type="csv_error") from err
+        raise invalid(err, type="csv_error") from err
     except csv.Error as err:
         raise InvalidError([Issue((), f"the CSV cannot be read: {err}")],
                            type="csv_error") from err

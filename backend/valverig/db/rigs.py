@@ -5,7 +5,7 @@ from __future__ import annotations
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from valverig.physics.errors import Issue
+from valverig.errors import Issue
 from valverig.physics.parameters import RigParameters
 
 from .common import check_revision

@@ -16,7 +16,7 @@ import numpy as np
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
-from valverig.physics.errors import Issue
+from valverig.errors import Issue
 
 from . import tracecodec
 from .errors import InvalidError, NotFoundError

@@ -12,7 +12,8 @@ from sqlalchemy import ColumnElement, func, select, update
 from sqlalchemy.orm import Session, undefer
 
 from valverig.criteria import Criteria
-from valverig.physics.errors import Issue, ProfileError, ReachError
+from valverig.errors import Issue
+from valverig.physics.errors import ProfileError, ReachError
 from valverig.physics.parameters import PositionerParameters, RigParameters
 from valverig.physics.profiles import TorqueProfile, check_reach
 from valverig.physics.runnable import run_issues
@@ -36,7 +37,7 @@ from . import calibrations as cal_svc
 from . import jobs as jobs_svc
 from . import profiles as profiles_svc
 from . import rigs as rigs_svc
-from .errors import ConflictError, InvalidError, NotFoundError
+from .errors import ConflictError, InvalidError, NotFoundError, invalid
 from .models import TERMINAL_STATUSES, Device, Job, Profile, Rig, Run, utcnow
 
 SORTABLE = {
@@ -91,9 +92,8 @@ def _job_run(session: Session, *, job: Job, rig: Rig, control_rate_hz: float,
     rig_params = rigs_svc.parameters_of(rig)
     needed, unreachable = _reach(profile, rig_params)
     if refuse_unreachable and unreachable is not None:
-        raise InvalidError(
-            [Issue(("rig",), f"rig {rig.name!r}: {i.reason}") for i in unreachable.issues],
-            type="rig_cannot_reach",
+        raise invalid(
+            unreachable, at=("rig",), says=f"rig {rig.name!r}: ", type="rig_cannot_reach",
             ctx={"rig": rig.name,
                  "pressure_needed_bar": round(needed, 1) if needed is not None else None,
                  "pressure_limit_bar": rig_params.pressure_limit_bar},
@@ -105,9 +105,8 @@ def _job_run(session: Session, *, job: Job, rig: Rig, control_rate_hz: float,
             controller=controller_settings(control_rate_hz, job.controller_overrides),
             sequence=job.sequence, model_default=rig.simulated)
     except ProfileError as err:
-        raise InvalidError([Issue(("job_id",), f"job {job.id}: {i.reason}")
-                            for i in err.issues], where="path",
-                           type="no_simulated_actuator") from err
+        raise invalid(err, at=("job_id",), says=f"job {job.id}: ", where="path",
+                      type="no_simulated_actuator") from err
     return _JobRun(job=job, rig=rig, profile_row=prow, device=device, setup=setup,
                    pressure_needed_bar=needed, unreachable=unreachable)
 

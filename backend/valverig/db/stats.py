@@ -47,7 +47,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import Session
 
-from valverig.physics.errors import Issue
+from valverig.errors import Issue
 
 from .errors import InvalidError
 from .models import RUN_STATUSES, VERDICTS, Device, Job, Profile, Rig, Run, utcnow

@@ -24,7 +24,7 @@ from valverig.db import artifacts, rundata
 from valverig.db import runs as runs_svc
 from valverig.db.errors import ConflictError, NotFoundError
 from valverig.db.models import TERMINAL_STATUSES, Device, Job, Profile, Run, RunArtifact
-from valverig.physics.errors import Issue
+from valverig.errors import Issue
 from valverig.reports.identity import RunIdentity
 
 router = APIRouter(tags=["exports"], route_class=StrictJSONRoute)

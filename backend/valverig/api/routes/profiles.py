@@ -24,7 +24,7 @@ from valverig.api.security import require
 from valverig.db import profiles as svc
 from valverig.db.errors import InvalidError, ServiceError, TooLargeError
 from valverig.db.models import Profile
-from valverig.physics.errors import Issue
+from valverig.errors import Issue
 from valverig.physics.profiles import TorqueProfile
 
 router = APIRouter(prefix="/profiles", tags=["profiles"], route_class=StrictJSONRoute)

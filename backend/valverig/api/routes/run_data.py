@@ -16,7 +16,7 @@ from valverig.api.security import require
 from valverig.api.streaming import event_stream
 from valverig.db import artifacts, rundata
 from valverig.db.errors import InvalidError, NotFoundError
-from valverig.physics.errors import Issue
+from valverig.errors import Issue
 from valverig.reports import trace_csv
 
 router = APIRouter(prefix="/runs", tags=["run data"], route_class=StrictJSONRoute)

@@ -17,7 +17,7 @@ from valverig.api.security import require
 from valverig.db import runs as svc
 from valverig.db.errors import InvalidError
 from valverig.db.models import Run
-from valverig.physics.errors import Issue
+from valverig.errors import Issue
 
 router = APIRouter(prefix="/runs", tags=["runs"], route_class=StrictJSONRoute)
 

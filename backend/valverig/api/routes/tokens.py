@@ -19,7 +19,7 @@ from valverig.auth.roles import at_least
 from valverig.db import accounts
 from valverig.db.errors import ForbiddenError, ServiceError
 from valverig.db.models import ApiToken
-from valverig.physics.errors import Issue
+from valverig.errors import Issue
 
 router = APIRouter(prefix="/tokens", tags=["tokens"], route_class=StrictJSONRoute)
 
