@@ -33,10 +33,10 @@ from valverig.api.app import create_app
 from valverig.auth.passwords import hash_password
 from valverig.config import Settings
 from valverig.db import accounts, migrate
-from valverig.db import runs as runs_svc
 from valverig.db.models import Job, Run, User, utcnow
 from valverig.db.session import make_engine, make_sessionmaker, transaction
 from valverig.demo import seed
+from valverig.services import run_queue as runs_svc
 
 RESULTS = Path(__file__).resolve().parent / "results" / "api.json"
 PG_URL = os.environ.get("VALVERIG_TEST_POSTGRES_URL",

@@ -131,6 +131,7 @@ def _dask_run(url: str, samples: int, n_workers: int) -> tuple[float, int, dict]
 
     from valverig.db import campaigns as svc
     from valverig.db.session import make_engine, make_sessionmaker, transaction
+    from valverig.services import campaign_setup
     from valverig.worker.campaigns import CampaignWorker, CampaignWorkerOptions
     from valverig.worker.executors import DaskExecutor
 
@@ -144,12 +145,12 @@ def _dask_run(url: str, samples: int, n_workers: int) -> tuple[float, int, dict]
 
         ex.client.run(warm_up)
         with transaction(factory) as s:
-            cid = svc.create(s, name=f"dask x{n_workers}", profile_id=None, builtin=None,
-                             device_id=None, job_id=None,
-                             strategies=["flow_control", "pressure_limitation"],
-                             perturbations=None, samples_per_row=samples, seed=1,
-                             sequence=None, rig_name=None, rig_parameters=None,
-                             chunk_size=None, control_rate_hz=500.0, created_by="bench").id
+            cid = campaign_setup.create(
+                s, name=f"dask x{n_workers}", profile_id=None, builtin=None, device_id=None,
+                job_id=None, strategies=["flow_control", "pressure_limitation"],
+                perturbations=None, samples_per_row=samples, seed=1, sequence=None,
+                rig_name=None, rig_parameters=None, chunk_size=None, control_rate_hz=500.0,
+                created_by="bench").id
         w = CampaignWorker(CampaignWorkerOptions(database_url=url, poll_s=0.05), executor=ex)
         t = threading.Thread(target=w.serve_forever, daemon=True)
         t0 = time.perf_counter()

@@ -25,10 +25,10 @@ import time
 
 from _common import write
 from valverig import demo
-from valverig.db import runs as runs_svc
 from valverig.db.migrate import upgrade
 from valverig.db.models import Run
 from valverig.db.session import make_engine, make_sessionmaker, transaction
+from valverig.services import run_queue as runs_svc
 from valverig.worker.process import Worker, WorkerOptions
 
 

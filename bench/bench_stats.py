@@ -46,11 +46,11 @@ from _common import machine
 from valverig.api.app import create_app
 from valverig.config import Settings
 from valverig.db import migrate
-from valverig.db import runs as runs_svc
 from valverig.db.devices import serial_key
 from valverig.db.models import Device, Job, Profile, Rig, utcnow
 from valverig.db.session import make_engine, make_sessionmaker, transaction
 from valverig.demo import seed
+from valverig.services import run_queue as runs_svc
 
 RESULTS = Path(__file__).resolve().parent / "results" / "stats.json"
 PG_URL = os.environ.get("VALVERIG_TEST_POSTGRES_URL",

@@ -12,9 +12,9 @@ from hypothesis import strategies as st
 from numpy.testing import assert_array_equal
 from sqlalchemy.exc import IntegrityError
 
-from valverig.db import runs as runs_svc
 from valverig.db import tracecodec, traces
 from valverig.db.models import Job, Run
+from valverig.services import run_queue as runs_svc
 
 
 def _chunk(n: int = 50, t0: float = 0.0) -> dict[str, np.ndarray]:

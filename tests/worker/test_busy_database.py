@@ -21,9 +21,9 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.exc import OperationalError
 
 from valverig.db import leases, traces
-from valverig.db import runs as runs_svc
 from valverig.db.models import CampaignChunk, Job, Run
 from valverig.db.session import make_engine, transaction
+from valverig.services import run_queue as runs_svc
 from valverig.worker import runner
 from valverig.worker.process import Worker, WorkerOptions
 from valverig.worker.reaper import WriteStalls, reap_expired, start_reaper

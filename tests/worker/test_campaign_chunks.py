@@ -13,6 +13,7 @@ from valverig.api.schemas.campaigns import CampaignCreate
 from valverig.db import campaigns as svc
 from valverig.db.models import Campaign, CampaignChunk
 from valverig.db.session import transaction
+from valverig.services import campaign_setup
 from valverig.worker.campaign_store import CampaignStore, ClaimedChunk
 
 BODY = {"name": "chunks", "strategies": ["pressure_limitation"],
@@ -23,7 +24,7 @@ BODY = {"name": "chunks", "strategies": ["pressure_limitation"],
 def _create(db, **extra) -> int:
     b = CampaignCreate.model_validate({**BODY, **extra})
     with transaction(db.sessionmaker) as s:
-        return svc.create(
+        return campaign_setup.create(
             s, name=b.name or "", profile_id=None, builtin=None, device_id=None, job_id=None,
             strategies=list(b.strategies), perturbations=b.perturbations,
             samples_per_row=b.samples_per_row, seed=b.seed,

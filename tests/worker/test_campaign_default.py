@@ -9,6 +9,7 @@ from campaign_helpers import run_workers
 from valverig.db import campaigns as svc
 from valverig.db.session import make_engine, make_sessionmaker, transaction
 from valverig.physics.campaign import MUST_REPRODUCE_KEYS, VERDICTS
+from valverig.services import campaign_setup
 
 
 def test_default_campaign_reproduces_the_must_reproduce_rows(tmp_path):
@@ -19,7 +20,7 @@ def test_default_campaign_reproduces_the_must_reproduce_rows(tmp_path):
     migrate.upgrade(engine)
     factory = make_sessionmaker(engine)
     with transaction(factory) as s:
-        cid = svc.create(
+        cid = campaign_setup.create(
             s, name="must reproduce", profile_id=None, builtin=None, device_id=None,
             job_id=None, strategies=["pressure_limitation"],
             perturbations=list(MUST_REPRODUCE_KEYS), samples_per_row=3, seed=11,

@@ -18,6 +18,7 @@ from campaign_helpers import CUSTOM_ROW, run_workers, small_campaign
 from valverig.db import campaigns as svc
 from valverig.db.models import Campaign, CampaignChunk
 from valverig.db.session import transaction
+from valverig.services import campaign_setup
 
 
 def _create(db, **body) -> int:
@@ -25,7 +26,7 @@ def _create(db, **body) -> int:
 
     b = CampaignCreate.model_validate(small_campaign(**body))
     with transaction(db.sessionmaker) as s:
-        row = svc.create(
+        row = campaign_setup.create(
             s, name=b.name or "t", profile_id=b.profile_id, builtin=b.builtin_profile,
             device_id=b.device_id, job_id=b.job_id, strategies=list(b.strategies),
             perturbations=b.perturbations, samples_per_row=b.samples_per_row, seed=b.seed,
@@ -153,8 +154,8 @@ def test_worker_killed_mid_campaign_loses_only_its_chunk(db, tmp_path):
 
 
 def test_compute_and_rig_workers_never_take_each_others_work(db):
-    from valverig.db import runs as runs_svc
     from valverig.db.models import Job
+    from valverig.services import run_queue as runs_svc
     from valverig.worker.campaign_store import CampaignStore
     from valverig.worker.store import RunStore
 

@@ -18,11 +18,11 @@ import numpy as np
 import pytest
 
 from valverig import demo
-from valverig.db import runs as runs_svc
 from valverig.db import traces
 from valverig.db.migrate import upgrade
 from valverig.db.models import Job, Run
 from valverig.db.session import make_engine, make_sessionmaker, transaction
+from valverig.services import run_queue as runs_svc
 from valverig.worker.process import Worker, WorkerOptions
 
 

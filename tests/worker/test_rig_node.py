@@ -32,10 +32,10 @@ from sqlalchemy import select
 
 from valverig.bus.codec import Codec, Command, Mode, Status
 from valverig.bus.factory import open_bus
-from valverig.db import runs as runs_svc
 from valverig.db.models import Job, Run
 from valverig.db.session import transaction
 from valverig.physics import simulate
+from valverig.services import run_queue as runs_svc
 from valverig.snapshot import run_spec
 
 pytestmark = pytest.mark.parametrize("db_kind", ["sqlite"], indirect=True)

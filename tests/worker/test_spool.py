@@ -17,12 +17,12 @@ from sqlalchemy.exc import OperationalError
 from test_tracewriter import CHANNELS, put_blocks, signals, stored_chunks
 
 from valverig.bus.codec import Codec, Command, Mode
-from valverig.db import runs as runs_svc
 from valverig.db import traces
 from valverig.db.models import Job, Run
 from valverig.db.session import make_engine, make_sessionmaker, transaction
 from valverig.physics import RunSpec
 from valverig.physics.sequence import Hold
+from valverig.services import run_queue as runs_svc
 from valverig.worker.process import Worker, WorkerOptions
 from valverig.worker.tracewriter import TraceWriteError, TraceWriter
 

@@ -14,6 +14,7 @@ from valverig.db import runs as runs_svc
 from valverig.db.leases import WORKER_LOST, read_db_now
 from valverig.db.models import Job, Rig, Run, RunArtifact
 from valverig.db.session import transaction
+from valverig.services import run_queue
 from valverig.worker.reaper import reap_expired, start_reaper
 from valverig.worker.store import (
     ClaimedRun,
@@ -30,7 +31,7 @@ RIG = "sim-1"
 def queue_runs(db, n: int, rig: str | None = None) -> list[int]:
     with transaction(db.sessionmaker) as s:
         job = s.scalars(select(Job)).first()
-        return [runs_svc.queue(s, job_id=job.id, rig_name=rig, control_rate_hz=500.0).id
+        return [run_queue.queue(s, job_id=job.id, rig_name=rig, control_rate_hz=500.0).id
                 for _ in range(n)]
 
 

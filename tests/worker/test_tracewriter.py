@@ -13,9 +13,9 @@ from sqlalchemy import event, select
 from sqlalchemy.exc import OperationalError
 
 from valverig.db import rundata, traces
-from valverig.db import runs as runs_svc
 from valverig.db.models import Job, Run, RunTraceChunk
 from valverig.db.session import make_engine, make_sessionmaker, transaction
+from valverig.services import run_queue as runs_svc
 from valverig.worker.store import RunStore
 from valverig.worker.tracewriter import TraceWriteError, TraceWriter
 

@@ -170,34 +170,3 @@ def iter_chunks(factory: sessionmaker[Session], run_id: int, *, channels: list[s
             return
         yield from got
         after = got[-1].seq
-
-
-@dataclass(frozen=True)
-class TraceWindow:
-    channels: dict[str, np.ndarray]
-    units: dict[str, str]
-    decimated: bool
-    samples: int  # in the window, at full resolution
-    t0_s: float | None
-    t1_s: float | None
-
-
-def trace_window(session: Session, run_id: int, *, channels: list[str] | None,
-                 max_points: int, t0_s: float | None = None, t1_s: float | None = None
-                 ) -> TraceWindow:
-    """A window of the trace for plotting: at full resolution when it holds at most
-    ``max_points`` samples, else min/max-decimated (:mod:`valverig.reports.decimate`)."""
-    from valverig.reports.decimate import minmax_decimate
-
-    if t0_s is not None and t1_s is not None and t1_s < t0_s:
-        raise InvalidError([Issue(("t1_s",), f"t1_s ({t1_s}) is before t0_s ({t0_s})")],
-                           where="query")
-    info = trace_info(session, run_id)
-    names = pick_channels(info, channels)
-    data = read_window(session, run_id, channels=names, t0_s=t0_s, t1_s=t1_s) if names else {}
-    n = len(data[TIME]) if data else 0
-    out, decimated = minmax_decimate(data, max_points) if data else ({}, False)
-    return TraceWindow(channels=out, units={c: info.units.get(c, "") for c in names},
-                       decimated=decimated, samples=n,
-                       t0_s=float(data[TIME][0]) if n else None,
-                       t1_s=float(data[TIME][-1]) if n else None)

@@ -25,6 +25,7 @@ from valverig.api.streaming import event_stream
 from valverig.db import campaigns as svc
 from valverig.db.models import Campaign
 from valverig.db.session import begin_write
+from valverig.services import campaign_setup
 
 router = APIRouter(prefix="/campaigns", tags=["campaigns"], route_class=StrictJSONRoute)
 _NOT_FOUND = {404: {"description": "no such campaign"}}
@@ -76,7 +77,7 @@ def create_campaign(body: CampaignCreate, request: Request, session: SessionDep,
     # record, which commits with it) in a short transaction of its own.
     session.commit()
     seq = [s.model_dump() for s in body.sequence] if body.sequence is not None else None
-    prepared = svc.prepare(
+    prepared = campaign_setup.prepare(
         session, description=body.description, profile_id=body.profile_id,
         builtin=body.builtin_profile, device_id=body.device_id, job_id=body.job_id,
         strategies=list(body.strategies), perturbations=body.perturbations,

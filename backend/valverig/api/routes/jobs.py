@@ -30,6 +30,8 @@ from valverig.db import runs as runs_svc
 from valverig.db.errors import ServiceError
 from valverig.db.models import Job
 from valverig.physics.sizing import DEFAULT_SAFETY_FACTOR
+from valverig.services import job_checks as checks_svc
+from valverig.services import run_queue
 
 router = APIRouter(prefix="/jobs", tags=["jobs"], route_class=StrictJSONRoute)
 
@@ -113,11 +115,11 @@ def queue_run(job_id: IdPath, session: SessionDep, settings: SettingsDep, respon
     it, unless overridden (``override_sizing``/``override_stability`` with an
     ``override_reason``; audited, and kept in the snapshot's ``checks``)."""
     body = body or RunCreate()
-    run = runs_svc.queue(session, job_id=job_id, rig_name=body.rig,
-                         control_rate_hz=settings.control_rate_hz, operator=principal.name,
-                         override_sizing=body.override_sizing,
-                         override_stability=body.override_stability,
-                         override_reason=body.override_reason)
+    run = run_queue.queue(session, job_id=job_id, rig_name=body.rig,
+                          control_rate_hz=settings.control_rate_hz, operator=principal.name,
+                          override_sizing=body.override_sizing,
+                          override_stability=body.override_stability,
+                          override_reason=body.override_reason)
     overridden = run.snapshot["checks"]["overridden"]
     audit.target("runs", run.id, job_id=job_id, rig=run.rig.name,
                  **({"overridden": overridden, "override_reason": body.override_reason}
@@ -138,7 +140,7 @@ def job_checks(job_id: IdPath, session: SessionDep, settings: SettingsDep,
     except ServiceError as err:
         err.where = "query"  # here the rig is a query parameter, not a body field
         raise
-    return JobChecks.model_validate(runs_svc.job_checks(
+    return JobChecks.model_validate(checks_svc.job_checks(
         session, job=row, rig=rig_row, control_rate_hz=settings.control_rate_hz))
 
 

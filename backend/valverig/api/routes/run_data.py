@@ -18,6 +18,7 @@ from valverig.db import artifacts, rundata
 from valverig.db.errors import InvalidError, NotFoundError
 from valverig.errors import Issue
 from valverig.reports import trace_csv
+from valverig.services import trace_view
 
 router = APIRouter(prefix="/runs", tags=["run data"], route_class=StrictJSONRoute)
 
@@ -48,8 +49,8 @@ def get_trace(
     """A window of the trace for plotting: full resolution when it holds at most
     ``max_points`` samples, else min/max-decimated (each bucket keeps every channel's
     minimum and maximum in time order, so spikes survive). Works while the run runs."""
-    w = rundata.trace_window(session, run_id, channels=_channel_list(channels),
-                             max_points=max_points, t0_s=t0_s, t1_s=t1_s)
+    w = trace_view.trace_window(session, run_id, channels=_channel_list(channels),
+                                max_points=max_points, t0_s=t0_s, t1_s=t1_s)
     # straight to JSON: no model validation of up to 20,000 x N numbers
     return JSONResponse({"channels": {k: json_values(v) for k, v in w.channels.items()},
                          "units": w.units, "decimated": w.decimated, "t0_s": w.t0_s,
