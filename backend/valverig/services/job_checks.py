@@ -48,7 +48,7 @@ class JobRun:
 
 
 def job_run(session: Session, *, job: Job, rig: Rig, control_rate_hz: float,
-             refuse_unreachable: bool = False) -> JobRun:
+            refuse_unreachable: bool = False) -> JobRun:
     """The parts of a run of ``job`` on ``rig``. The positioner model is the device's
     simulation parameters; on a simulated rig without them, the default actuator scaled to
     the profile (what the simulated node runs); none on a real rig without them. 422
@@ -190,7 +190,7 @@ def checks_of(session: Session, jr: JobRun) -> dict[str, Any]:
             "refused": refused}
 
 
-def jobchecks_of(session: Session, *, job: Job, rig: Rig, control_rate_hz: float) -> dict:
+def job_checks(session: Session, *, job: Job, rig: Rig, control_rate_hz: float) -> dict:
     """The checks of a run of ``job`` on ``rig`` (issue 7): whether the rig reaches the
     profile within its pressure limit, sizing of the device against the profile's six
     points, the coupled stability check, the rig's calibration state, and what of it refuses
@@ -198,7 +198,7 @@ def jobchecks_of(session: Session, *, job: Job, rig: Rig, control_rate_hz: float
     overridden). ``runnable``: whether the model can run it at all (the emulation floor of
     the profile's torque, parameters the model cannot start with; issue 14)."""
     return checks_of(session, job_run(session, job=job, rig=rig,
-                                     control_rate_hz=control_rate_hz))
+                                      control_rate_hz=control_rate_hz))
 
 
 def refuse_checks(checks: dict[str, Any], *, override_sizing: bool,
