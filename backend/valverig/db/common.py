@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Protocol, TypeVar
 
 from pydantic import ValidationError
+from sqlalchemy.orm import Session
 
 from valverig.errors import Issue
 
 from .errors import ConflictError
+from .models import utcnow
 
 
 def issues_from_validation(err: ValidationError, *prefix: str | int) -> list[Issue]:
@@ -25,3 +27,19 @@ def check_revision(kind: str, current: int, if_match: int | None) -> None:
 
 def dump(model: Any) -> dict[str, Any]:
     return model.model_dump(mode="json")
+
+
+class _Retirable(Protocol):
+    retired: bool
+    updated_at: Any
+
+
+R = TypeVar("R", bound=_Retirable)
+
+
+def set_retired_row(session: Session, row: R, retired: bool) -> R:
+    """Retire a mutable record (hidden from pickers; nothing is ever deleted) or restore it."""
+    row.retired = retired
+    row.updated_at = utcnow()
+    session.flush()
+    return row

@@ -21,7 +21,7 @@ from sqlalchemy.orm import Session
 from valverig.errors import Issue
 from valverig.physics.parameters import PositionerParameters
 
-from .common import check_revision
+from .common import check_revision, set_retired_row
 from .errors import ConflictError, InvalidError, NotFoundError
 from .models import SERIAL_KEY_LENGTH, Device, utcnow
 
@@ -174,8 +174,4 @@ def list_(session: Session, *, include_retired: bool = False, limit: int = 50,
 
 
 def set_retired(session: Session, device_id: int, retired: bool) -> Device:
-    row = get(session, device_id)
-    row.retired = retired
-    row.updated_at = utcnow()
-    session.flush()
-    return row
+    return set_retired_row(session, get(session, device_id), retired)

@@ -20,7 +20,7 @@ from valverig.physics.errors import SequenceError
 from valverig.physics.parameters import ControllerSettings
 from valverig.physics.sequence import Step, dump_sequence, expand
 
-from .common import check_revision, issues_from_validation
+from .common import check_revision, issues_from_validation, set_retired_row
 from .errors import InvalidError, NotFoundError, invalid
 from .models import Device, Job, Profile, utcnow
 
@@ -139,11 +139,7 @@ def list_(session: Session, *, include_retired: bool = False, limit: int = 50,
 
 
 def set_retired(session: Session, job_id: int, retired: bool) -> Job:
-    row = get(session, job_id)
-    row.retired = retired
-    row.updated_at = utcnow()
-    session.flush()
-    return row
+    return set_retired_row(session, get(session, job_id), retired)
 
 
 def preview(session: Session, *, profile_id: int, sequence: list[Step]) -> dict[str, Any]:
