@@ -19,8 +19,8 @@ import pytest
 from sqlalchemy import Engine, text
 from sqlalchemy.orm import Session, sessionmaker
 
-from auth_helpers import TEST_PASSWORD, make_client
-from pg_schema import drop_postgres_schema, make_postgres_schema
+from helpers.auth import TEST_PASSWORD, make_client
+from helpers.pg_schema import drop_postgres_schema, make_postgres_schema
 
 TABLES = ("campaign_chunks", "campaigns", "run_artifacts", "run_trace_chunks", "runs",
           "rig_calibrations", "jobs", "devices", "profiles", "rigs")

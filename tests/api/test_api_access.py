@@ -188,7 +188,7 @@ def test_forbidden_comes_before_not_found_and_validation(viewer_client, technici
 
 
 def test_a_route_without_a_declared_role_is_refused(database, api_tokens):
-    from auth_helpers import make_client
+    from helpers.auth import make_client
     from valverig.api.app import create_app
     from valverig.api.routing import StrictJSONRoute
     from valverig.config import Settings

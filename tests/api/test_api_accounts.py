@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import pytest
-from api_builders import demo_ids, device_body
 from sqlalchemy import text
+
+from helpers.api_builders import demo_ids, device_body
 
 U, T, A = "/api/v1/users", "/api/v1/tokens", "/api/v1/audit"
 
@@ -114,7 +115,7 @@ def test_a_run_records_its_operator(technician_client, client):
 
 
 def test_sign_in_and_token_changes_are_audited(client, anon_client):
-    from auth_helpers import TEST_PASSWORD
+    from helpers.auth import TEST_PASSWORD
 
     anon_client.post("/api/v1/auth/token", data={"username": "test-viewer",
                                                  "password": TEST_PASSWORD})

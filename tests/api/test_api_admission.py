@@ -6,9 +6,9 @@ from __future__ import annotations
 import threading
 
 import pytest
-from api_builders import device_body
 
-from auth_helpers import TEST_PASSWORD, make_client
+from helpers.api_builders import device_body
+from helpers.auth import TEST_PASSWORD, make_client
 
 
 def test_a_refused_token_is_not_looked_up_again(app, api_tokens, monkeypatch):

@@ -8,9 +8,9 @@ from collections.abc import Iterator
 from datetime import UTC, datetime, timedelta
 
 import pytest
-from api_builders import device_body
 
-from auth_helpers import TEST_PASSWORD, make_client
+from helpers.api_builders import device_body
+from helpers.auth import TEST_PASSWORD, make_client
 from valverig.auth import throttle
 
 ME = "/api/v1/auth/me"

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import json
 
-from api_builders import demo_ids, device_body, job_body, profile_body
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from helpers.api_builders import demo_ids, device_body, job_body, profile_body
 from valverig.db import profiles as svc
 from valverig.db.errors import InvalidError, TooLargeError
 from valverig.physics.profiles import MAX_POINTS

@@ -24,8 +24,8 @@ import httpx
 import numpy as np
 import pytest
 
-from pg_schema import drop_postgres_schema, make_postgres_schema
-from served import Served, serve
+from helpers.pg_schema import drop_postgres_schema, make_postgres_schema
+from helpers.served import Served, serve
 
 BOGUS = 200
 STREAMS = 150

@@ -9,7 +9,7 @@ import pytest
 from pypdf import PdfReader
 from sqlalchemy import func, select
 
-from campaign_helpers import CUSTOM_ROW, SHORT_SEQUENCE, run_workers, small_campaign
+from helpers.campaigns import CUSTOM_ROW, SHORT_SEQUENCE, run_workers, small_campaign
 from valverig.db.models import Campaign, CampaignChunk
 
 API = "/api/v1/campaigns"
@@ -150,7 +150,7 @@ def test_cancel_campaign(client, db):
 
 
 def test_campaign_from_a_job_runs_to_the_end_with_progress_events_and_report(client, db):
-    from api_builders import demo_ids
+    from helpers.api_builders import demo_ids
 
     ids = demo_ids(client)
     r = client.post(API, json={"job_id": ids["job"], "strategies": ["pressure_limitation"],

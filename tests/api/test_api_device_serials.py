@@ -5,10 +5,10 @@ PostgreSQL."""
 from __future__ import annotations
 
 import pytest
-from api_builders import device_body
 from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 
+from helpers.api_builders import device_body
 from valverig.db import devices
 from valverig.db.errors import ConflictError, InvalidError
 from valverig.db.models import Device

@@ -10,8 +10,8 @@ from typing import Any
 
 import pytest
 from sqlalchemy import select
-from tests.api.api_builders import demo_ids, job_body
 
+from helpers.api_builders import demo_ids, job_body
 from valverig.db import jobs as jobs_svc
 from valverig.db.models import Job, Profile
 from valverig.physics import sequence as seqmod

@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 
 import pytest
-from api_builders import demo_ids, profile_body
 
+from helpers.api_builders import demo_ids, profile_body
 from valverig.physics.profiles import builtin_profile
 
 P = "/api/v1/profiles"

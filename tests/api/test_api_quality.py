@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from datetime import UTC, datetime, timedelta
 
-from tests.api.api_builders import demo_ids, device_body
+from helpers.api_builders import demo_ids, device_body
 
 
 def _job(client, *, device: int, profile: int, strategy: str = "pressure_limitation",

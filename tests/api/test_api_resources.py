@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-from api_builders import demo_ids, device_body, job_body, profile_body
-
+from helpers.api_builders import demo_ids, device_body, job_body, profile_body
 from valverig.db import migrate
 from valverig.physics.parameters import PositionerParameters, RigParameters
 

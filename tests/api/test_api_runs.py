@@ -5,9 +5,9 @@ from __future__ import annotations
 from datetime import UTC, datetime, timedelta
 
 import pytest
-from api_builders import demo_ids, device_body, job_body, profile_body
 from sqlalchemy import update
 
+from helpers.api_builders import demo_ids, device_body, job_body, profile_body
 from valverig.db.models import Run
 from valverig.physics.parameters import ControllerSettings, RigParameters
 

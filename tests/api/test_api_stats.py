@@ -14,8 +14,8 @@ from datetime import UTC, datetime, timedelta
 from zoneinfo import ZoneInfo
 
 import pytest
-from api_builders import device_body, profile_body
 
+from helpers.api_builders import device_body, profile_body
 from valverig.db.models import Rig, Run
 from valverig.db.session import transaction
 

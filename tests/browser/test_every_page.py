@@ -9,7 +9,8 @@ from __future__ import annotations
 import time
 
 import pytest
-from browser_kit import (
+
+from helpers.browser import (
     ADMIN_PASSWORD,
     ConsoleWatch,
     axe_violations,

@@ -10,7 +10,8 @@ import json
 import re
 
 import pytest
-from browser_kit import ADMIN_PASSWORD, ConsoleWatch, sign_in
+
+from helpers.browser import ADMIN_PASSWORD, ConsoleWatch, sign_in
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 

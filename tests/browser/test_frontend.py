@@ -17,8 +17,9 @@ import time
 
 import pytest
 from asammdf import MDF
-from browser_kit import ADMIN_PASSWORD, ConsoleWatch, confirm_dialog, shot, sign_in
 from pypdf import PdfReader
+
+from helpers.browser import ADMIN_PASSWORD, ConsoleWatch, confirm_dialog, shot, sign_in
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 

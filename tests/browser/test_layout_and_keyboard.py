@@ -10,7 +10,8 @@ import re
 import time
 
 import pytest
-from browser_kit import ADMIN_PASSWORD, ConsoleWatch, shot, sign_in
+
+from helpers.browser import ADMIN_PASSWORD, ConsoleWatch, shot, sign_in
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 

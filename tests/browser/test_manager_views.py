@@ -13,7 +13,8 @@ from urllib.parse import unquote
 from zoneinfo import ZoneInfo
 
 import pytest
-from browser_kit import ADMIN_PASSWORD, ConsoleWatch, parked_run, set_runs, shot, sign_in
+
+from helpers.browser import ADMIN_PASSWORD, ConsoleWatch, parked_run, set_runs, shot, sign_in
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 

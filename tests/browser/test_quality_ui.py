@@ -16,8 +16,9 @@ import time
 from datetime import UTC, datetime, timedelta
 
 import pytest
-from browser_kit import ADMIN_PASSWORD, ConsoleWatch, confirm_dialog, shot, sign_in
 from pypdf import PdfReader
+
+from helpers.browser import ADMIN_PASSWORD, ConsoleWatch, confirm_dialog, shot, sign_in
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(400)]
 

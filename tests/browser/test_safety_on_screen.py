@@ -14,7 +14,9 @@ import time
 from datetime import UTC, datetime
 
 import pytest
-from browser_kit import (
+from playwright.sync_api import Error as PlaywrightError
+
+from helpers.browser import (
     ADMIN_PASSWORD,
     ConsoleWatch,
     confirm_dialog,
@@ -23,7 +25,6 @@ from browser_kit import (
     shot,
     sign_in,
 )
-from playwright.sync_api import Error as PlaywrightError
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 

@@ -9,7 +9,8 @@ from __future__ import annotations
 from urllib.parse import quote
 
 import pytest
-from browser_kit import ADMIN_PASSWORD, ConsoleWatch
+
+from helpers.browser import ADMIN_PASSWORD, ConsoleWatch
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 

@@ -13,7 +13,7 @@ from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 from sqlalchemy import inspect, text
 
-from pg_schema import drop_postgres_schema, make_postgres_schema
+from helpers.pg_schema import drop_postgres_schema, make_postgres_schema
 from valverig.config import Settings
 from valverig.db import migrate
 from valverig.db.models import Base

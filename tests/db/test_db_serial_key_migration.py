@@ -14,7 +14,7 @@ from alembic import command
 from alembic.script import ScriptDirectory
 from sqlalchemy import insert, inspect, select
 
-from pg_schema import drop_postgres_schema, make_postgres_schema
+from helpers.pg_schema import drop_postgres_schema, make_postgres_schema
 from valverig.db import devices, migrate
 from valverig.db.errors import ConflictError
 from valverig.db.models import Device, Job

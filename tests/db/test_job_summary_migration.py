@@ -10,7 +10,7 @@ import pytest
 from alembic import command
 from sqlalchemy import select, text
 
-from pg_schema import drop_postgres_schema, make_postgres_schema
+from helpers.pg_schema import drop_postgres_schema, make_postgres_schema
 from valverig.db import migrate
 from valverig.db.models import Job, Profile
 from valverig.db.session import make_engine, make_sessionmaker, transaction

@@ -14,7 +14,8 @@ from typing import Any
 
 import jsonschema
 import pytest
-from compose_file import ROOT, command_of, env_of, load_compose
+
+from helpers.compose import ROOT, command_of, env_of, load_compose
 
 SPEC = Path(__file__).resolve().parents[1] / "data" / "compose-spec.json"
 VALVERIG_SERVICES = ("migrate", "service", "worker-sim-1", "worker-sim-2", "worker-campaigns")

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -18,18 +17,13 @@ from typing import Any
 
 import httpx
 import pytest
-from compose_file import command_of, load_compose
 
+from helpers.compose import command_of, load_compose
+from helpers.served import free_port
 from valverig.physics.simulate import warm_up
 
 ADMIN_PASSWORD = "lab-admin-password-for-tests"
 SECRET_KEY = "lab-secret-key-for-tests-0123456789abcdef"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _wait(pred: Callable[[], Any], timeout: float, what: str) -> Any:
@@ -105,7 +99,7 @@ def test_the_compose_lab_runs_natively_a_job_on_each_rig(lab):
     assert migrate.returncode == 0, migrate.stderr
     assert "schema revision" in migrate.stdout
 
-    port = _free_port()
+    port = free_port()
     serve = command_of(services["service"])
     serve[serve.index("--host") + 1] = "127.0.0.1"
     serve[serve.index("--port") + 1] = str(port)

@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
-from reference import assert_printed
 
+from helpers.reference import assert_printed
 from valverig.physics import analysis as an
 from valverig.physics.kinematics import cylinder_length_m, tau_m
 from valverig.physics.parameters import RigParameters

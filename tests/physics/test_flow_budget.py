@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import pytest
 from numpy.testing import assert_allclose
-from reference import assert_printed
 
+from helpers.reference import assert_printed
 from valverig.physics import flow_budget as fb
 from valverig.physics import linear as lin
 from valverig.physics.parameters import RigParameters

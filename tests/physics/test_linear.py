@@ -12,9 +12,9 @@ import math
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
-from reference import assert_printed
 from scipy import signal
 
+from helpers.reference import assert_printed
 from valverig.physics import linear as lin
 from valverig.physics.parameters import ControllerSettings, RigParameters
 from valverig.physics.profiles import builtin_profile

@@ -15,8 +15,8 @@ import math
 
 import numpy as np
 import pytest
-from reference import assert_printed
 
+from helpers.reference import assert_printed
 from valverig.physics import RunSpec, simulate
 from valverig.physics import flow_budget as fb
 from valverig.physics import hydraulic_modes as hm

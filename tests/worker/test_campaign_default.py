@@ -5,7 +5,7 @@ actuator, the nominal open+close stroke); sized for CI: 3 samples per row, strat
 
 from __future__ import annotations
 
-from campaign_helpers import run_workers
+from helpers.campaigns import run_workers
 from valverig.db import campaigns as svc
 from valverig.db.session import make_engine, make_sessionmaker, transaction
 from valverig.physics.campaign import MUST_REPRODUCE_KEYS, VERDICTS

@@ -14,7 +14,7 @@ import time
 import pytest
 from sqlalchemy import select
 
-from campaign_helpers import CUSTOM_ROW, run_workers, small_campaign
+from helpers.campaigns import CUSTOM_ROW, run_workers, small_campaign
 from valverig.db import campaigns as svc
 from valverig.db.models import Campaign, CampaignChunk
 from valverig.db.session import transaction

@@ -11,8 +11,8 @@ import time
 import can
 import numpy as np
 import pytest
-from fakes import MemorySink, SimRig
 
+from helpers.fakes import MemorySink, SimRig
 from valverig.bus.codec import Codec, Command, Mode
 from valverig.bus.simnode import SimulatedRigNode
 from valverig.physics import RunSpec, simulate

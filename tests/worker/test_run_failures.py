@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 import pytest
-from fakes import MemorySink, SimRig
 
+from helpers.fakes import MemorySink, SimRig
 from valverig.bus import simnode
 from valverig.bus.simnode import SimulatedRigNode
 from valverig.db.models import Run

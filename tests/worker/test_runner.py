@@ -10,8 +10,8 @@ import time
 import can
 import numpy as np
 import pytest
-from fakes import MemorySink, SimRig
 
+from helpers.fakes import MemorySink, SimRig
 from valverig.bus.codec import Codec, Command, Mode
 from valverig.physics import RunSpec, simulate
 from valverig.physics.sequence import Hold, Ramp

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fakes import MemorySink, SimRig
 
+from helpers.fakes import MemorySink, SimRig
 from valverig.physics import PositionerParameters, RunSpec, SimOptions, simulate
 from valverig.physics.simulate import prepare
 

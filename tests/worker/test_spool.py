@@ -11,11 +11,11 @@ import time
 
 import can
 import pytest
-from fakes import MemorySink, SimRig
 from sqlalchemy import event, select, text
 from sqlalchemy.exc import OperationalError
 from test_tracewriter import CHANNELS, put_blocks, signals, stored_chunks
 
+from helpers.fakes import MemorySink, SimRig
 from valverig.bus.codec import Codec, Command, Mode
 from valverig.db import runs as runs_svc
 from valverig.db import traces

@@ -1,4 +1,4 @@
-"""Regressions of the torque-profile audit, through the API on SQLite and PostgreSQL: the
+"""A torque profile's limits through the API on SQLite and PostgreSQL: the
 reach check on huge torques and on a rig past its dead centre, the lossless CSV export, the
 CSV size limits per run, strict CSV numbers, -0.0, and the import's query parameters."""
 
@@ -9,9 +9,9 @@ import re
 
 import numpy as np
 import pytest
-from api_builders import demo_ids, job_body
 
-from campaign_helpers import small_campaign
+from helpers.api_builders import demo_ids, job_body
+from helpers.campaigns import small_campaign
 from valverig.db import profiles as svc
 from valverig.db.session import transaction
 from valverig.physics.profiles import MAX_POINTS, Curve, TorqueProfile

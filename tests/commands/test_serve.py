@@ -6,19 +6,13 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
-import sys
 import time
 
 import httpx
 import pytest
 
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from helpers.served import serve
 
 
 def _children(pid: int) -> list[int]:
@@ -52,34 +46,10 @@ def _wait(pred, timeout: float, what: str):
 
 @pytest.fixture
 def served(tmp_path):
-    port = _free_port()
-    env = {**os.environ, "VALVERIG_DATABASE_URL": f"sqlite:///{tmp_path / 'v.db'}",
-           "VALVERIG_ADMIN_PASSWORD": "serve-test-password", "VALVERIG_SIM_PACING": "lockstep"}
-    log = (tmp_path / "serve.log").open("wb")
-    proc = subprocess.Popen([sys.executable, "-m", "valverig.cli", "serve", "--port", str(port)],
-                            env=env, stdout=log, stderr=subprocess.STDOUT)
-    base = f"http://127.0.0.1:{port}/api/v1"
-
-    def up():
-        try:
-            return httpx.get(f"{base}/health", timeout=1).status_code == 200
-        except httpx.HTTPError:
-            return False
-
-    try:
-        _wait(up, 60, "the service")
-        tok = httpx.post(f"{base}/auth/token", data={"username": "admin",
-                                                     "password": "serve-test-password"})
-        assert tok.status_code == 200, tok.text
-        headers = {"Authorization": f"Bearer {tok.json()['access_token']}"}
-        yield proc, httpx.Client(base_url=base, headers=headers, timeout=10), tmp_path
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+    with serve(tmp_path, worker=True) as app:
+        headers = {"Authorization": f"Bearer {app.admin_token()}"}
+        with httpx.Client(base_url=app.api, headers=headers, timeout=10) as c:
+            yield app.proc, c, tmp_path
 
 
 def _run_to_end(c: httpx.Client) -> dict:

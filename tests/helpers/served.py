@@ -1,6 +1,6 @@
 """``valverig serve`` as a real process for tests that need real sockets: the one way the
-suite starts a served app (a plain module, importable by name: several ``conftest.py`` share
-that module name).
+suite starts a served app (the browser tests' session service, ``serve``'s own tests and the
+burst tests all come through here).
 
     with serve(tmp_path, database_url=url) as app:
         httpx.get(f"{app.api}/health")
