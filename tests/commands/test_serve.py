@@ -7,12 +7,12 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import time
 
 import httpx
 import pytest
 
 from helpers.served import serve
+from helpers.waiting import wait_for
 
 
 def _children(pid: int) -> list[int]:
@@ -34,21 +34,13 @@ def _kind(pid: int) -> str:
             else "campaigns" if "--campaigns" in cmd else "?")
 
 
-def _wait(pred, timeout: float, what: str):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.25)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 @pytest.fixture
 def served(tmp_path):
     with serve(tmp_path, worker=True) as app:
         headers = {"Authorization": f"Bearer {app.admin_token()}"}
-        with httpx.Client(base_url=app.api, headers=headers, timeout=10) as c:
+        with httpx.Client(base_url=app.api, headers=headers, timeout=30) as c:
             yield app.proc, c, tmp_path
 
 
@@ -61,7 +53,7 @@ def _run_to_end(c: httpx.Client) -> dict:
         run = c.get(f"/runs/{rid}").json()
         return run if run["status"] in ("finished", "aborted", "cancelled") else None
 
-    return _wait(done, 120, f"run {rid}")
+    return wait_for(done, 120, f"run {rid}")
 
 
 def test_serve_runs_the_demo_job_on_its_embedded_worker_and_restarts_it(served):
@@ -69,14 +61,14 @@ def test_serve_runs_the_demo_job_on_its_embedded_worker_and_restarts_it(served):
     run = _run_to_end(c)
     assert run["status"] == "finished", run.get("abort_reason")
     assert run["verdict"] == "pass"
-    kids = _wait(lambda: (k if len(k := _children(proc.pid)) == 3 else None), 30,
+    kids = wait_for(lambda: (k if len(k := _children(proc.pid)) == 3 else None), 30,
                  "the embedded workers")
     # the simulated rig is a rig-node process and the worker that drives it (issue 15)
     assert sorted(_kind(k) for k in kids) == ["campaigns", "node", "rig"]
     for kind in ("rig", "node"):
         (child,) = [k for k in _children(proc.pid) if _kind(k) == kind]
         os.kill(child, signal.SIGKILL)  # the rig worker (then the node) dies ...
-        new = _wait(lambda child=child, kind=kind: [p for p in _children(proc.pid)
+        new = wait_for(lambda child=child, kind=kind: [p for p in _children(proc.pid)
                                                     if p != child and _kind(p) == kind],
                     30, f"a restart of the {kind}")
         assert new  # ... and is started again
@@ -87,7 +79,7 @@ def test_serve_runs_the_demo_job_on_its_embedded_worker_and_restarts_it(served):
                                    "perturbations": ["V-valve-bandwidth"], "samples_per_row": 1,
                                    "sequence": [{"type": "ramp", "target_deg": 10.0}]})
     assert r.status_code == 201, r.text
-    camp = _wait(lambda: (g if (g := c.get(f"/campaigns/{r.json()['id']}").json())["status"]
+    camp = wait_for(lambda: (g if (g := c.get(f"/campaigns/{r.json()['id']}").json())["status"]
                           not in ("queued", "running") else None), 120, "the campaign")
     assert camp["status"] == "finished"
     new = _children(proc.pid)

@@ -17,9 +17,10 @@ import httpx
 import pytest
 from sqlalchemy import create_engine, select
 
+from helpers.served import launch
+from helpers.waiting import wait_for
 from valverig.db.models import Rig, Run
 
-PASSWORD = "signal-test-password"
 SHORT = [{"type": "hold", "duration_s": 0.3}]
 EXIT_S = 30.0  # serve exits within this of the signal (its workers need a few seconds)
 
@@ -53,41 +54,15 @@ def _alive(pid: int) -> bool:
     return text[text.rindex(")") + 2:].split()[0] != "Z"
 
 
-def _wait(pred, timeout: float, what: str):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.2)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 class Served:
     def __init__(self, tmp_path: Path, pacing: str, name: str) -> None:
-        self.db_url = f"sqlite:///{tmp_path / 'v.db'}"
-        port = _port()
-        env = {**os.environ, "VALVERIG_DATABASE_URL": self.db_url,
-               "VALVERIG_ADMIN_PASSWORD": PASSWORD, "VALVERIG_SIM_PACING": pacing,
-               "VALVERIG_SPOOL_DIR": str(tmp_path / "spool")}
-        self.log = tmp_path / f"{name}.log"
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "valverig.cli", "serve", "--port", str(port)], env=env,
-            stdout=self.log.open("wb"), stderr=subprocess.STDOUT)
-        self.base = f"http://127.0.0.1:{port}/api/v1"
-        _wait(self._up, 90, f"the service ({self.tail()})")
-        tok = httpx.post(f"{self.base}/auth/token",
-                         data={"username": "admin", "password": PASSWORD})
-        assert tok.status_code == 200, tok.text
+        self.app = launch(tmp_path, worker=True, pacing=pacing, log_name=name)
+        self.proc, self.db_url, self.log = self.app.proc, self.app.database_url, self.app.log_path
+        self.base = self.app.api
         self.c = httpx.Client(base_url=self.base, timeout=10,
-                              headers={"Authorization": f"Bearer {tok.json()['access_token']}"})
-
-    def _up(self) -> bool:
-        assert self.proc.poll() is None, self.tail()
-        try:
-            return httpx.get(f"{self.base}/health", timeout=1).status_code == 200
-        except httpx.HTTPError:
-            return False
+                              headers={"Authorization": f"Bearer {self.app.admin_token()}"})
 
     def tail(self) -> str:
         return self.log.read_text(errors="replace")[-3000:]
@@ -99,7 +74,7 @@ class Served:
             kids = _children(self.proc.pid)
             rig = self.c.get("/rigs/sim-1").json()
             return kids if len(kids) == 3 and rig["status"] != "offline" else None
-        return _wait(ready, 90, f"the embedded workers ({self.tail()})")
+        return wait_for(ready, 90, f"the embedded workers ({self.tail()})")
 
     def queue(self, sequence: list[dict] | None = None) -> int:
         job = 1
@@ -162,7 +137,7 @@ def test_sigterm_with_a_run_in_progress_stops_the_workers_and_exits_0(serve):
     first = serve("realtime")  # the demo job's 25 s stroke, paced by the wall clock
     workers = first.workers()
     run_id = first.queue()
-    _wait(lambda: first.c.get(f"/runs/{run_id}").json()["status"] == "running", 60,
+    wait_for(lambda: first.c.get(f"/runs/{run_id}").json()["status"] == "running", 60,
           "the run to start")
     time.sleep(1.0)  # well inside the run
     assert first.stop(signal.SIGTERM) == 0, first.tail()
@@ -178,7 +153,7 @@ def test_sigterm_with_a_run_in_progress_stops_the_workers_and_exits_0(serve):
     rig_row = second.c.get("/rigs/sim-1").json()
     assert rig_row["current_run_id"] is None
     run_id = second.queue(SHORT)
-    done = _wait(lambda: (r if (r := second.c.get(f"/runs/{run_id}").json())["status"] in
+    done = wait_for(lambda: (r if (r := second.c.get(f"/runs/{run_id}").json())["status"] in
                           ("finished", "aborted", "cancelled") else None), 60, "the next run")
     assert done["status"] == "finished", done["abort_reason"]
     # SIGINT stops it the same way
@@ -194,7 +169,7 @@ def test_a_sigkilled_serve_takes_its_workers_with_it(serve):
     s.proc.send_signal(signal.SIGKILL)  # no finally runs in serve
     s.proc.wait(timeout=10)
     # PR_SET_PDEATHSIG: each worker gets SIGTERM and stops the clean way
-    _wait(lambda: not [p for p in workers if _alive(p)], EXIT_S, "the orphaned workers to exit")
+    wait_for(lambda: not [p for p in workers if _alive(p)], EXIT_S, "the orphaned workers to exit")
     engine = create_engine(s.db_url)
     try:
         with engine.connect() as c:

@@ -7,37 +7,14 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
 
 import httpx
 
-PASSWORD = "restart-test-password"
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _serve(env: dict, port: int, log) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "valverig.cli", "serve", "--no-worker",
-                             "--port", str(port)], env=env, stdout=log, stderr=subprocess.STDOUT)
-
-
-def _up(base: str, timeout: float = 60) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        try:
-            if httpx.get(f"{base}/health", timeout=1).status_code == 200:
-                return
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.2)
-    raise AssertionError("service did not come up")
+from helpers.served import launch
+from helpers.waiting import wait_for
 
 
 def _read_events(base: str, headers: dict, run_id: int, last_id: str | None, seconds: float,
@@ -72,37 +49,30 @@ def _read_events(base: str, headers: dict, run_id: int, last_id: str | None, sec
 
 
 def test_service_restart_mid_run_the_run_completes_and_sse_resumes(tmp_path):
-    port = _port()
-    base = f"http://127.0.0.1:{port}/api/v1"
-    env = {**os.environ, "VALVERIG_DATABASE_URL": f"sqlite:///{tmp_path / 'v.db'}",
-           "VALVERIG_ADMIN_PASSWORD": PASSWORD}
-    log = (tmp_path / "serve.log").open("wb")
-    serve = _serve(env, port, log)
+    serve = launch(tmp_path, log_name="serve")
+    port, base = serve.port, serve.api
+    env = {**os.environ, "VALVERIG_DATABASE_URL": serve.database_url}
     worker = None
     try:
-        _up(base)
-        tok = httpx.post(f"{base}/auth/token", data={"username": "admin", "password": PASSWORD})
-        h = {"Authorization": f"Bearer {tok.json()['access_token']}"}
+        h = {"Authorization": f"Bearer {serve.admin_token()}"}
         c = httpx.Client(base_url=base, headers=h, timeout=10)
         job = c.get("/jobs/1").json()
         body = {k: job[k] for k in ("profile_id", "device_id", "strategy", "criteria")}
         body.update(name="restart", sequence=[{"type": "hold", "duration_s": 60.0}])
         jid = c.post("/jobs", json=body).json()["id"]
         run_id = c.post(f"/jobs/{jid}/runs", json={}).json()["id"]
-        worker = subprocess.Popen([sys.executable, "-m", "valverig.cli", "worker", "--rig",
-                                   "sim-1", "--simulated", "--lockstep"], env=env,
-                                  stdout=log, stderr=subprocess.STDOUT)
-        end = time.monotonic() + 90
-        while c.get(f"/runs/{run_id}").json()["status"] != "running":
-            assert time.monotonic() < end, "the worker did not start the run"
-            time.sleep(0.2)
+        with (tmp_path / "worker.log").open("wb") as log:
+            worker = subprocess.Popen([sys.executable, "-m", "valverig.cli", "worker", "--rig",
+                                       "sim-1", "--simulated", "--lockstep"], env=env,
+                                      stdout=log, stderr=subprocess.STDOUT)
+        wait_for(lambda: c.get(f"/runs/{run_id}").json()["status"] == "running", 90,
+                 "the worker to start the run")
         seqs: list[int] = []
         last, final = _read_events(base, h, run_id, None, 1.5, seqs)
         assert seqs, "no samples before the restart"
-        serve.send_signal(signal.SIGTERM)  # the service goes away mid-run ...
-        serve.wait(timeout=30)
-        serve = _serve(env, port, log)  # ... and comes back
-        _up(base)
+        serve.proc.send_signal(signal.SIGTERM)  # the service goes away mid-run ...
+        serve.proc.wait(timeout=30)
+        serve = launch(tmp_path, port=port, log_name="serve")  # ... and comes back
         end = time.monotonic() + 60
         while final is None and time.monotonic() < end:
             last, final = _read_events(base, h, run_id, last, 30.0, seqs)
@@ -112,10 +82,10 @@ def test_service_restart_mid_run_the_run_completes_and_sse_resumes(tmp_path):
         rows = c.get(f"/runs/{run_id}/trace.csv").text.strip().splitlines()
         assert len(rows) - 1 == 60 * 500 + 1  # the whole trace, no gap
     finally:
-        for p in (worker, serve):
-            if p is not None and p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(timeout=20)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+        if worker is not None and worker.poll() is None:
+            worker.terminate()
+            try:
+                worker.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                worker.kill()
+        serve.stop()

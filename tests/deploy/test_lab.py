@@ -10,30 +10,21 @@ import os
 import signal
 import subprocess
 import sys
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import httpx
 import pytest
 
 from helpers.compose import command_of, load_compose
 from helpers.served import free_port
+from helpers.waiting import wait_for
 from valverig.physics.simulate import warm_up
 
 ADMIN_PASSWORD = "lab-admin-password-for-tests"
 SECRET_KEY = "lab-secret-key-for-tests-0123456789abcdef"
 
 
-def _wait(pred: Callable[[], Any], timeout: float, what: str) -> Any:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.25)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 class Lab:
@@ -113,7 +104,7 @@ def test_the_compose_lab_runs_natively_a_job_on_each_rig(lab):
         assert service.poll() is None, lab.log("service")
         return subprocess.run(probe, capture_output=True, timeout=10).returncode == 0
 
-    _wait(healthy, 90, "the service's health check")  # the compose file's own probe
+    wait_for(healthy, 90, "the service's health check")  # the compose file's own probe
     base = f"http://127.0.0.1:{port}/api/v1"
     health = httpx.get(f"{base}/health", timeout=5).json()
     assert health["database"]["backend"] == "postgresql" and health["schema"]["up_to_date"]
@@ -150,7 +141,7 @@ def test_the_compose_lab_runs_natively_a_job_on_each_rig(lab):
             return got
         return None
 
-    done = _wait(finished, 240, "a run on each rig")
+    done = wait_for(finished, 240, "a run on each rig")
     for rig, run in done.items():
         assert run["status"] == "finished", (rig, run.get("abort_reason"), lab.log(f"worker-{rig}"))
         assert run["verdict"] == "pass"
@@ -170,7 +161,7 @@ def test_the_compose_lab_runs_natively_a_job_on_each_rig(lab):
         got = c.get(f"/campaigns/{cid}").json()
         return got if got["status"] not in ("queued", "running") else None
 
-    camp = _wait(campaign_done, 120, "the campaign")
+    camp = wait_for(campaign_done, 120, "the campaign")
     assert camp["status"] == "finished", lab.log("worker-campaigns")
     assert camp["progress"]["units_done"] == camp["progress"]["units_total"] == 3 + 6 + 2
     rigs = {r["name"]: r for r in c.get("/rigs").json()["items"]}

@@ -99,27 +99,44 @@ def wait_healthy(api: str, proc: subprocess.Popen[bytes], log_path: Path,
                          + log_path.read_text(errors="replace")[-3000:])
 
 
-@contextlib.contextmanager
-def serve(tmp_path: Path, *, database_url: str | None = None, worker: bool = False,
-          pacing: str = "lockstep", env: dict[str, str] | None = None,
-          args: tuple[str, ...] = ()) -> Iterator[Served]:
-    """``valverig serve`` on a free loopback port (``--no-worker`` unless ``worker``), its
-    database ``database_url`` (default: a SQLite file in ``tmp_path``), stopped after."""
+def launch(tmp_path: Path, *, database_url: str | None = None, worker: bool = False,
+           pacing: str = "lockstep", env: dict[str, str] | None = None,
+           args: tuple[str, ...] = (), port: int | None = None,
+           log_name: str | None = None) -> Served:
+    """``valverig serve`` started and healthy, for a test that manages its lifetime itself
+    (signals it, restarts it on the same ``port``); ``serve`` is the usual way. Its database
+    is ``database_url`` (default: a SQLite file in ``tmp_path``), ``--no-worker`` unless
+    ``worker``, its log ``tmp_path/<log_name or serve-PORT>.log``."""
     url = database_url or f"sqlite:///{tmp_path / 'served.db'}"
-    port = free_port()
+    port = port or free_port()
     full_env = {**os.environ, "VALVERIG_DATABASE_URL": url,
                 "VALVERIG_ADMIN_PASSWORD": ADMIN_PASSWORD, "VALVERIG_SIM_PACING": pacing,
                 "VALVERIG_SPOOL_DIR": str(tmp_path / "spool"), **(env or {})}
     argv = [sys.executable, "-m", "valverig.cli", "serve", "--port", str(port), *args]
     if not worker:
         argv.append("--no-worker")
-    log_path = tmp_path / f"serve-{port}.log"
-    with log_path.open("wb") as log:
+    log_path = tmp_path / f"{log_name or f'serve-{port}'}.log"
+    with log_path.open("ab") as log:
         proc = subprocess.Popen(argv, env=full_env, stdout=log, stderr=subprocess.STDOUT,
                                 start_new_session=True)
     served = Served(proc, port, url, log_path)
     try:
         wait_healthy(served.api, proc, log_path)
+    except BaseException:
+        served.stop()
+        raise
+    return served
+
+
+@contextlib.contextmanager
+def serve(tmp_path: Path, *, database_url: str | None = None, worker: bool = False,
+          pacing: str = "lockstep", env: dict[str, str] | None = None,
+          args: tuple[str, ...] = ()) -> Iterator[Served]:
+    """``valverig serve`` on a free loopback port (``--no-worker`` unless ``worker``), its
+    database ``database_url`` (default: a SQLite file in ``tmp_path``), stopped after."""
+    served = launch(tmp_path, database_url=database_url, worker=worker, pacing=pacing,
+                    env=env, args=args)
+    try:
         yield served
     finally:
         served.stop()

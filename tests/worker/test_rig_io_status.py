@@ -5,23 +5,15 @@ RigStatus frame it received to the rig with its heartbeat; the API shows it as
 from __future__ import annotations
 
 import threading
-import time
 
 import pytest
 
+from helpers.waiting import wait_for
 from valverig.worker.process import Worker, WorkerOptions
 
 pytestmark = pytest.mark.parametrize("db_kind", ["sqlite"], indirect=True)
 
 
-def _wait(pred, timeout: float, what: str):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_the_rigs_status_frame_is_shown_live_and_cleared_when_its_worker_leaves(client, db):
@@ -31,12 +23,12 @@ def test_the_rigs_status_frame_is_shown_live_and_cleared_when_its_worker_leaves(
     t = threading.Thread(target=w.serve_forever, daemon=True)
     t.start()
     try:
-        st = _wait(lambda: client.get("/api/v1/rigs/sim-1").json()["io_status"], 30,
+        st = wait_for(lambda: client.get("/api/v1/rigs/sim-1").json()["io_status"], 30,
                    "the first status")
         assert st["estop"] is False and st["mode"] in ("run", "safe", "depressurise")
         assert st["at"].endswith("+00:00")
         w.node.faults.estop = True  # somebody presses the e-stop
-        st = _wait(lambda: (s := client.get("/api/v1/rigs/sim-1").json()["io_status"])
+        st = wait_for(lambda: (s := client.get("/api/v1/rigs/sim-1").json()["io_status"])
                    and s["estop"] and s, 15, "the e-stop on screen")
         assert st["estop"] is True
     finally:

@@ -30,6 +30,7 @@ import numpy as np
 import pytest
 from sqlalchemy import select
 
+from helpers.waiting import wait_for
 from valverig.bus.codec import Codec, Command, Mode, Status
 from valverig.bus.factory import open_bus
 from valverig.db import runs as runs_svc
@@ -125,18 +126,10 @@ def _run(db, run_id: int) -> Run:
         return r
 
 
-def _wait(pred, timeout: float, what: str):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def _wait_status(db, run_id: int, statuses: tuple[str, ...], timeout: float) -> Run:
-    return _wait(lambda: (r := _run(db, run_id)).status in statuses and r, timeout,
+    return wait_for(lambda: (r := _run(db, run_id)).status in statuses and r, timeout,
                  f"run {run_id} to be {statuses}")
 
 
@@ -203,7 +196,7 @@ def _running_with_samples(db, bench: Bench, run_id: int, timeout: float = 120) -
         with db.sessionmaker() as s:
             return rundata.trace_info(s, run_id).samples > 500
 
-    _wait(sampling, timeout, "the run's first second of trace")
+    wait_for(sampling, timeout, "the run's first second of trace")
 
 
 def test_kill_9_of_the_worker_the_node_goes_safe_by_its_watchdog(db, bench):
@@ -217,7 +210,7 @@ def test_kill_9_of_the_worker_the_node_goes_safe_by_its_watchdog(db, bench):
     codec = Codec()
     try:
         # the node's status while the worker lives: running
-        st = _wait(lambda: next((f for _ in range(50) if (m := bus.recv(0.05)) is not None
+        st = wait_for(lambda: next((f for _ in range(50) if (m := bus.recv(0.05)) is not None
                                  and isinstance(f := codec.decode(m), Status)), None), 10,
                    "a status frame")
         assert st.mode == Mode.RUN and not st.watchdog_tripped
@@ -238,7 +231,7 @@ def test_kill_9_of_the_worker_the_node_goes_safe_by_its_watchdog(db, bench):
     assert "watchdog tripped" in bench.log("node")
     # the lease runs out (2 s): reaped as worker lost, as ever
     time.sleep(2.5)
-    _wait(lambda: reap_expired(bench.db.engine) or _run(db, run_id).status == "aborted",
+    wait_for(lambda: reap_expired(bench.db.engine) or _run(db, run_id).status == "aborted",
           20, "the reaper")
     run = _run(db, run_id)
     assert run.status == "aborted" and run.abort_reason == "worker lost"

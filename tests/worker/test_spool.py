@@ -16,6 +16,7 @@ from sqlalchemy.exc import OperationalError
 from test_tracewriter import CHANNELS, put_blocks, signals, stored_chunks
 
 from helpers.fakes import MemorySink, SimRig
+from helpers.waiting import wait_for
 from valverig.bus.codec import Codec, Command, Mode
 from valverig.db import runs as runs_svc
 from valverig.db import traces
@@ -52,11 +53,6 @@ class Outage:
                                                                            "connection"))
 
 
-def _wait(cond, timeout: float, what: str) -> None:
-    end = time.monotonic() + timeout
-    while not cond():
-        assert time.monotonic() < end, f"timed out waiting for {what}"
-        time.sleep(0.02)
 
 
 def test_a_long_outage_goes_to_the_spool_and_is_written_back_in_order(db, run_id, tmp_path):
@@ -66,10 +62,10 @@ def test_a_long_outage_goes_to_the_spool_and_is_written_back_in_order(db, run_id
         w = TraceWriter(make_sessionmaker(out.engine), run_id, CHANNELS, max_memory_samples=1000,
                         spool_path=spool)
         w.put(signals(100))
-        _wait(lambda: out.refused > 0, 10, "the first write to fail")
+        wait_for(lambda: out.refused > 0, 10, "the first write to fail")
         for start in range(100, 6000, 100):  # 6 s at 1 kHz, six times the memory
             w.put(signals(100, start))
-        _wait(lambda: w._spooled >= 4000, 10, "the spool to fill")
+        wait_for(lambda: w._spooled >= 4000, 10, "the spool to fill")
         assert spool.stat().st_size > 4000 * len(CHANNELS) * 4  # really on disk
         assert w.error is None and w.samples_written == 0
         out.down.clear()  # the database is back
@@ -94,7 +90,7 @@ def test_a_full_spool_disk_stops_the_trace_with_a_clear_error(db, run_id, tmp_pa
         w = TraceWriter(make_sessionmaker(out.engine), run_id, CHANNELS, max_memory_samples=500,
                         spool_path=spool)
         put_blocks(w, 2000, block=100)
-        _wait(lambda: w.error is not None, 10, "the writer to give up")
+        wait_for(lambda: w.error is not None, 10, "the writer to give up")
         assert isinstance(w.error, TraceWriteError)
         assert "spool" in str(w.error) and "No space left" in str(w.error)
         t = time.monotonic()
