@@ -9,11 +9,11 @@ from collections.abc import AsyncIterator
 from pathlib import Path
 
 import pytest
-from api_builders import device_body
 from fastapi import APIRouter, Body, Depends, FastAPI, Query
 from fastapi.testclient import TestClient
 from pydantic import BaseModel
 
+from helpers.api_builders import device_body
 from valverig.api import admission
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.security import PUBLIC
