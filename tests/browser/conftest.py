@@ -13,7 +13,14 @@ from pathlib import Path
 import httpx
 import pytest
 
-from helpers.browser import CHROMIUM, CHROMIUM_ARGS, REPO
+from helpers.browser import (
+    ADMIN_PASSWORD,
+    CHROMIUM,
+    CHROMIUM_ARGS,
+    REPO,
+    ConsoleWatch,
+    sign_in,
+)
 from helpers.served import serve
 
 
@@ -65,3 +72,22 @@ def browser() -> Iterator[object]:
         b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         yield b
         b.close()
+
+
+@pytest.fixture()
+def watch() -> ConsoleWatch:
+    """Every console error and page error of the test's pages (it fails the test)."""
+    return ConsoleWatch()
+
+
+@pytest.fixture()
+def page(browser, served, watch):
+    """A page of the served app signed in as the admin (a test file may define its own)."""
+    ctx = browser.new_context(viewport={"width": 1280, "height": 900})
+    p = ctx.new_page()
+    watch.attach(p)
+    sign_in(p, served.base, "admin", ADMIN_PASSWORD)
+    yield p
+    # a poll caught in a route handler as the page closes must not fail the next test
+    p.unroute_all(behavior="ignoreErrors")
+    ctx.close()

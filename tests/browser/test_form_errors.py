@@ -11,26 +11,9 @@ import re
 
 import pytest
 
-from helpers.browser import ADMIN_PASSWORD, ConsoleWatch, sign_in
-
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 
 CLOSING = "0,1000\n45,800\n90,1200"
-
-
-@pytest.fixture()
-def watch() -> ConsoleWatch:
-    return ConsoleWatch()
-
-
-@pytest.fixture()
-def page(browser, served, watch):
-    ctx = browser.new_context(viewport={"width": 1280, "height": 900})
-    p = ctx.new_page()
-    watch.attach(p)
-    sign_in(p, served.base, "admin", ADMIN_PASSWORD)
-    yield p
-    ctx.close()
 
 
 def _error(page, field: str) -> str:

@@ -19,7 +19,7 @@ import pytest
 from asammdf import MDF
 from pypdf import PdfReader
 
-from helpers.browser import ADMIN_PASSWORD, ConsoleWatch, confirm_dialog, shot, sign_in
+from helpers.browser import ADMIN_PASSWORD, confirm_dialog, shot, sign_in
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 
@@ -39,11 +39,6 @@ def _profile_csv() -> str:
         rows.append(f"{a},{1600 + 3400 * (1 - u) ** 2 + 2400 * u ** 3:.1f},"
                     f"{1600 + 3400 * (1 - u) ** 3 + 1600 * u ** 2:.1f}")
     return "\n".join(rows) + "\n"
-
-
-@pytest.fixture()
-def watch() -> ConsoleWatch:
-    return ConsoleWatch()
 
 
 @pytest.fixture()

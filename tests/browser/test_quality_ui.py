@@ -18,7 +18,7 @@ from datetime import UTC, datetime, timedelta
 import pytest
 from pypdf import PdfReader
 
-from helpers.browser import ADMIN_PASSWORD, ConsoleWatch, confirm_dialog, shot, sign_in
+from helpers.browser import ADMIN_PASSWORD, confirm_dialog, shot, sign_in
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(400)]
 
@@ -30,11 +30,6 @@ ENDURANCE = [{"type": "cycles", "count": 3, "dwell_s": 1.5, "steps": [
     {"type": "ramp", "target_deg": 90.0, "speed_deg_s": 12.0},
     {"type": "hold", "duration_s": 1.5},
     {"type": "ramp", "target_deg": 0.0, "speed_deg_s": 12.0}]}]
-
-
-@pytest.fixture()
-def watch() -> ConsoleWatch:
-    return ConsoleWatch()
 
 
 @pytest.fixture()

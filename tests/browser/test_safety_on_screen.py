@@ -17,13 +17,10 @@ import pytest
 from playwright.sync_api import Error as PlaywrightError
 
 from helpers.browser import (
-    ADMIN_PASSWORD,
-    ConsoleWatch,
     confirm_dialog,
     parked_run,
     set_runs,
     shot,
-    sign_in,
 )
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
@@ -81,23 +78,6 @@ def _wait_status(api, run_id: int, wanted: set[str], timeout_s: float = 60.0) ->
             return run
         assert time.monotonic() < end, f"run {run_id} still {run['status']}"
         time.sleep(0.2)
-
-
-@pytest.fixture()
-def watch() -> ConsoleWatch:
-    return ConsoleWatch()
-
-
-@pytest.fixture()
-def page(browser, served, watch):
-    ctx = browser.new_context(viewport={"width": 1280, "height": 900})
-    p = ctx.new_page()
-    watch.attach(p)
-    sign_in(p, served.base, "admin", ADMIN_PASSWORD)
-    yield p
-    # a poll caught in a route handler as the page closes must not fail the next test
-    p.unroute_all(behavior="ignoreErrors")
-    ctx.close()
 
 
 def test_start_and_cancel_ask_first_and_the_live_page_shows_the_rig(served, page, watch):

@@ -31,7 +31,6 @@ import io
 import logging
 import re
 import tempfile
-import threading
 import time
 from collections.abc import Iterable
 from pathlib import Path
@@ -43,6 +42,8 @@ from sqlalchemy.orm import sessionmaker
 from valverig.db import artifacts
 from valverig.db.models import TERMINAL_STATUSES, Run, RunArtifact
 from valverig.db.session import make_sessionmaker, transaction
+
+from .periodic import Periodic
 
 log = logging.getLogger(__name__)
 
@@ -184,30 +185,17 @@ def sweep(engine: Engine, dirs: Iterable[Path]) -> list[int]:
     return attached
 
 
-class OrphanSweeper:
+class OrphanSweeper(Periodic):
     """A daemon thread calling :func:`sweep` every ``interval_s`` (``valverig serve``, for
     the runs its reaper aborts); :meth:`stop` ends it. A failed sweep is logged."""
 
+    what = "CAN log sweep"
+
     def __init__(self, engine: Engine, dirs: Iterable[Path], interval_s: float = SWEEP_S
                  ) -> None:
+        super().__init__(interval_s, name="valverig-orphans", at_once=False)
         self.engine = engine
         self.dirs = list(dirs)
-        self.interval_s = float(interval_s)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="valverig-orphans", daemon=True)
 
-    def start(self) -> OrphanSweeper:
-        self._thread.start()
-        return self
-
-    def stop(self, timeout: float = 5.0) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout)
-
-    def _run(self) -> None:
-        while not self._stop.wait(self.interval_s):
-            try:
-                sweep(self.engine, self.dirs)
-            except Exception as err:  # this thread's one catch-all: the database away
-                log.error("CAN log sweep failed: %s: %s", type(err).__name__, err)
+    def run_pass(self) -> None:
+        sweep(self.engine, self.dirs)

@@ -29,6 +29,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from valverig.db import leases
 from valverig.db.session import make_sessionmaker, transaction
 
+from .periodic import Periodic
+
 log = logging.getLogger("valverig.reaper")
 
 DEFAULT_INTERVAL_S = 2.0
@@ -101,47 +103,22 @@ def reap_expired(engine: Engine, stalls: WriteStalls | None = None) -> list[int]
     return reap_pass(make_sessionmaker(engine), stalls)
 
 
-class Reaper:
+class Reaper(Periodic):
     """A daemon thread calling :func:`reap_expired` every ``interval_s``; :meth:`stop` ends
     it. A failed pass (the database away) is logged and the next one tried."""
 
+    what = "reaper pass"
+
     def __init__(self, engine: Engine, interval_s: float = DEFAULT_INTERVAL_S,
                  stalls: WriteStalls | None = None) -> None:
-        if not interval_s > 0:
-            raise ValueError(f"interval_s must be positive, got {interval_s}")
+        super().__init__(interval_s, name="valverig-reaper", at_once=True)
         self.engine = engine
-        self.interval_s = float(interval_s)
         self.stalls = stalls or WriteStalls()
-        self.passes = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="valverig-reaper", daemon=True)
 
-    def start(self) -> Reaper:
-        self._thread.start()
-        return self
-
-    def stop(self, timeout: float = 5.0) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout)
-
-    @property
-    def alive(self) -> bool:
-        return self._thread.is_alive()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                ids = reap_expired(self.engine, self.stalls)
-                if ids:
-                    log.warning("runs %s aborted: %s (their lease expired)", ids,
-                                leases.WORKER_LOST)
-            except Exception as err:
-                # the one catch-all of this thread (a process boundary of sorts): the reaper
-                # must survive a database outage and try again
-                log.error("reaper pass failed: %s: %s", type(err).__name__, err)
-            self.passes += 1
-            self._stop.wait(self.interval_s)
+    def run_pass(self) -> None:
+        ids = reap_expired(self.engine, self.stalls)
+        if ids:
+            log.warning("runs %s aborted: %s (their lease expired)", ids, leases.WORKER_LOST)
 
 
 def start_reaper(engine: Engine, interval_s: float = DEFAULT_INTERVAL_S,
