@@ -24,6 +24,7 @@ import httpx
 import numpy as np
 import pytest
 
+from helpers.aio import run_coroutine
 from helpers.pg_schema import drop_postgres_schema, make_postgres_schema
 from helpers.served import Served, serve
 
@@ -174,7 +175,7 @@ def test_a_burst_of_bogus_tokens_and_streams_leaves_the_service_serving(served_d
     rig.start()
     try:
         assert rig.claimed.wait(30) and rig.error is None, rig.error
-        out = asyncio.run(_burst(app, run_id, viewer))
+        out = run_coroutine(_burst(app, run_id, viewer))
     finally:
         rig.stop.set()
         rig.join(30)
@@ -251,7 +252,7 @@ def test_per_address_caps_refuse_with_retry_after_and_spare_known_credentials(tm
                 await asyncio.gather(*[one_bogus(i) for i in range(100)], one_known())
                 return statuses, bogus, known, reopened
 
-        statuses, bogus, known, reopened = asyncio.run(scenario())
+        statuses, bogus, known, reopened = run_coroutine(scenario())
         assert statuses == [200, 200, 200, 429, 429]
         assert reopened == 200
         assert set(bogus) <= {401, 429} and bogus[429] >= 1, bogus

@@ -187,16 +187,30 @@ def _observer(bench: Bench) -> can.BusABC:
     return open_bus("udp_multicast", bench.channel)
 
 
-def _running_with_samples(db, bench: Bench, run_id: int, timeout: float = 120) -> None:
-    _wait_status(db, run_id, ("running",), timeout)
+def _running_with_samples(db, bench: Bench, run_id: int, timeout: float = 120) -> int:
+    """Wait for ``run_id`` to be running with its first second of trace; the run's id. A
+    real-time run that a loaded host aborts before that (the rig lost for 200 ms) is queued
+    again, twice at most: the tests using this are about what happens after."""
+    from valverig.db import rundata
 
-    def sampling() -> bool:
-        from valverig.db import rundata
+    for attempt in range(3):
+        _wait_status(db, run_id, ("running", "aborted"), timeout)
 
-        with db.sessionmaker() as s:
-            return rundata.trace_info(s, run_id).samples > 500
+        def sampling(run_id: int = run_id) -> str | None:
+            run = _run(db, run_id)
+            if run.status != "running":
+                return run.status
+            with db.sessionmaker() as s:
+                return "sampling" if rundata.trace_info(s, run_id).samples > 500 else None
 
-    wait_for(sampling, timeout, "the run's first second of trace")
+        got = wait_for(sampling, timeout, f"run {run_id}'s first second of trace")
+        if got == "sampling":
+            return run_id
+        reason = _run(db, run_id).abort_reason
+        assert attempt < 2 and reason and reason.startswith("rig lost"), \
+            f"run {run_id} {got}: {reason}\n{bench.log('worker')[-3000:]}"
+        run_id = _queue(db, job=HOLD_JOB)
+    raise AssertionError("unreachable")
 
 
 def test_kill_9_of_the_worker_the_node_goes_safe_by_its_watchdog(db, bench):
@@ -205,7 +219,7 @@ def test_kill_9_of_the_worker_the_node_goes_safe_by_its_watchdog(db, bench):
     run_id = _queue(db, job=HOLD_JOB)
     bench.node("realtime")
     worker = bench.worker("realtime")
-    _running_with_samples(db, bench, run_id)
+    run_id = _running_with_samples(db, bench, run_id)
     bus = _observer(bench)
     codec = Codec()
     try:
@@ -241,7 +255,7 @@ def test_kill_9_of_the_node_the_worker_aborts_within_300_ms_and_keeps_serving(db
     run_id = _queue(db, job=HOLD_JOB)
     node = bench.node("realtime")
     worker = bench.worker("realtime")
-    _running_with_samples(db, bench, run_id)
+    run_id = _running_with_samples(db, bench, run_id)
     bus = _observer(bench)
     codec = Codec()
     try:
@@ -271,7 +285,7 @@ def test_a_node_restarted_mid_run_aborts_the_run(db, bench):
     run_id = _queue(db, job=HOLD_JOB)
     node = bench.node("lockstep")
     bench.worker("lockstep")
-    _running_with_samples(db, bench, run_id)
+    run_id = _running_with_samples(db, bench, run_id)
     node.kill()
     bench.node("lockstep")  # a fresh node: its alive counter starts again, no run armed
     run = _wait_status(db, run_id, ("aborted", "finished"), 120)
