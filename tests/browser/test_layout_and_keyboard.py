@@ -91,31 +91,54 @@ def test_empty_lists_say_so(served_lockstep, browser):
         ctx.close()
 
 
+class _Held:
+    """A route handler that holds the requests until :meth:`release` (never a sleep in the
+    handler: it runs in the test's own thread, which would then see the answer arrive before
+    it looked at the loading state)."""
+
+    def __init__(self) -> None:
+        self.routes: list = []
+        self.released = False
+
+    def __call__(self, route) -> None:
+        if self.released:
+            route.continue_()
+        else:
+            self.routes.append(route)
+
+    def release(self) -> None:
+        self.released = True
+        for r in self.routes:
+            r.continue_()
+        self.routes.clear()
+
+
 def test_slow_requests_show_that_they_are_loading(served_lockstep, browser):
     ctx, page, watch = _page(browser, served_lockstep, 1280, 900)
     try:
         job = served_lockstep.api.get("/jobs").json()["items"][0]
-
-        def slow(route):
-            time.sleep(1.5)  # the job checks took up to 4 s under load
-            route.continue_()
-        page.route(re.compile(r"/api/v1/jobs/\d+/checks\?"), slow)
+        checks = _Held()
+        page.route(re.compile(r"/api/v1/jobs/\d+/checks\?"), checks)
         page.goto(f"{served_lockstep.base}/jobs/{job['id']}")
-        loading = page.wait_for_selector("#checks-loading:not([hidden])", timeout=5_000)
+        loading = page.wait_for_selector("#checks-loading:not([hidden])", timeout=20_000)
         assert "Checking the job on sim-1" in loading.inner_text()
         assert page.get_attribute("#checks-wrap", "aria-busy") == "true"
+        checks.release()
         page.wait_for_selector("#checks")
         assert page.query_selector("#checks-loading") is None
         assert page.get_attribute("#checks-wrap", "aria-busy") is None
         page.unroute(re.compile(r"/api/v1/jobs/\d+/checks\?"))
         # any page's own request: the page-wide indicator
-        page.route(re.compile(r"/api/v1/runs\?"), slow)
+        runs = _Held()
+        page.route(re.compile(r"/api/v1/runs\?"), runs)
         page.goto(f"{served_lockstep.base}/archive")
-        page.wait_for_selector("#busy:not([hidden])", timeout=5_000)
+        page.wait_for_selector("#busy:not([hidden])", timeout=20_000)
+        runs.release()
         page.wait_for_selector("main[data-ready='1']")
         page.wait_for_selector("#busy", state="hidden")
         watch.check()
     finally:
+        page.unroute_all(behavior="ignoreErrors")
         ctx.close()
 
 
