@@ -34,3 +34,35 @@ def write(name: str, rows: list[dict]) -> None:
     for r in rows:
         print(f"{r['figure']:<60} {r['value']:<28} goal {r['goal']:<22} "
               f"{'MET' if r['met'] else 'NOT MET'}")
+
+
+def free_port() -> int:
+    """A free TCP port on loopback (the benchmarks' servers listen on 127.0.0.1 only)."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def multicast_channel() -> str:
+    """A loopback multicast group and port of its own (``udp_multicast`` channel)."""
+    import random
+
+    r = random.Random()
+    return f"239.74.{r.randrange(1, 250)}.{r.randrange(1, 250)}:{r.randrange(20000, 60000)}"
+
+
+def seeded_sqlite(path: str):
+    """A migrated SQLite database at ``path`` with the demo data: (url, sessionmaker)."""
+    from valverig import demo
+    from valverig.db.migrate import upgrade
+    from valverig.db.session import make_engine, make_sessionmaker, transaction
+
+    url = f"sqlite:///{path}"
+    engine = make_engine(url)
+    upgrade(engine)
+    sm = make_sessionmaker(engine)
+    with transaction(sm) as s:
+        demo.seed(s)
+    return url, sm

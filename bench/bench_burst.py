@@ -13,7 +13,6 @@ import argparse
 import asyncio
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -26,7 +25,7 @@ import aiohttp
 import httpx
 import numpy as np
 
-from _common import write
+from _common import free_port, write
 
 PASSWORD = "burst-bench-password"
 BOGUS = 200
@@ -35,10 +34,6 @@ PG_URL = os.environ.get("VALVERIG_TEST_POSTGRES_URL",
                         "postgresql+psycopg://postgres@127.0.0.1:5432/test")
 
 
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _pg_schema() -> tuple[str, str] | None:
@@ -148,7 +143,7 @@ async def _round(api: str, run_id: int, viewer: str) -> dict:
 
 
 def run_backend(url: str, label: str, rounds: int) -> dict:
-    port = _port()
+    port = free_port()
     env = {**os.environ, "VALVERIG_DATABASE_URL": url, "VALVERIG_ADMIN_PASSWORD": PASSWORD}
     proc = subprocess.Popen([sys.executable, "-m", "valverig.cli", "serve", "--no-worker",
                              "--port", str(port)], env=env, stdout=subprocess.DEVNULL,

@@ -22,7 +22,6 @@ import argparse
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -32,16 +31,12 @@ from pathlib import Path
 
 import httpx
 
-from _common import write
+from _common import free_port, write
 
 REPO = Path(__file__).resolve().parents[1]
 PASSWORD = "bench-campaigns-password"
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _wait(pred, timeout: float, what: str, every: float = 0.25):
@@ -58,7 +53,7 @@ def bench_service(samples: int, tmp: Path) -> list[dict]:
     env = {**os.environ, "VALVERIG_DATABASE_URL": f"sqlite:///{tmp / 'svc.db'}",
            "VALVERIG_ADMIN_PASSWORD": PASSWORD}
     env.pop("VALVERIG_DASK_SCHEDULER", None)
-    port = _free_port()
+    port = free_port()
     vv = [sys.executable, "-m", "valverig.cli"]
     logs = {n: (tmp / f"{n}.log").open("wb") for n in ("serve", "worker")}
     serve = subprocess.Popen([*vv, "serve", "--no-worker", "--port", str(port)], env=env,

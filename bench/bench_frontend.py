@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 import os
 import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -31,7 +30,7 @@ from pathlib import Path
 import httpx
 from playwright.sync_api import sync_playwright
 
-from _common import write
+from _common import free_port, write
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
@@ -42,10 +41,6 @@ STROKE_30S = [{"type": "stroke", "speed_deg_s": 180 / 27, "start_hold_s": 1.0,
 CYCLE_S = 24.0  # one default stroke cycle with its 1.5 s dwell lasts a little longer
 
 
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _wait_end(api: httpx.Client, rid: int, timeout: float = 300) -> dict:
@@ -62,7 +57,7 @@ def _wait_end(api: httpx.Client, rid: int, timeout: float = 300) -> dict:
 def serve(pacing: str, rate_hz: int) -> Iterator[tuple[str, httpx.Client]]:
     """``valverig serve`` with its embedded simulated worker on a fresh SQLite database."""
     tmp = Path(tempfile.mkdtemp(prefix="bench-frontend-"))
-    port = _port()
+    port = free_port()
     env = {**os.environ, "VALVERIG_DATABASE_URL": f"sqlite:///{tmp / 'v.db'}",
            "VALVERIG_ADMIN_PASSWORD": PASSWORD, "VALVERIG_SIM_PACING": pacing,
            "VALVERIG_CONTROL_RATE_HZ": str(rate_hz)}

@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -19,17 +18,13 @@ import time
 
 import httpx
 
-from _common import write
+from _common import free_port, write
 
 PASSWORD = "make-run-bench-password"
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
 
 
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def main() -> None:
@@ -39,7 +34,7 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=10)
     args = ap.parse_args()
     tmp = tempfile.mkdtemp(prefix="valverig-make-run-")
-    port = _port()
+    port = free_port()
     env = {**os.environ, "VALVERIG_DATABASE_URL": f"sqlite:///{tmp}/demo.db",
            "VALVERIG_ADMIN_PASSWORD": PASSWORD, "VALVERIG_SIM_PACING": "realtime",
            "VALVERIG_SPOOL_DIR": f"{tmp}/spool"}

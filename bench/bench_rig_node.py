@@ -17,34 +17,16 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
-import random
 import subprocess
 import sys
 import tempfile
 import time
 
-from _common import write
-from valverig import demo
-from valverig.db.migrate import upgrade
+from _common import multicast_channel, seeded_sqlite, write
 from valverig.db.models import Run
-from valverig.db.session import make_engine, make_sessionmaker, transaction
+from valverig.db.session import transaction
 from valverig.services import run_queue as runs_svc
 from valverig.worker.process import Worker, WorkerOptions
-
-
-def _db(path: str):
-    url = f"sqlite:///{path}"
-    eng = make_engine(url)
-    upgrade(eng)
-    sm = make_sessionmaker(eng)
-    with transaction(sm) as s:
-        demo.seed(s)
-    return url, sm
-
-
-def _channel() -> str:
-    r = random.Random()
-    return f"239.74.{r.randrange(1, 250)}.{r.randrange(1, 250)}:{r.randrange(20000, 60000)}"
 
 
 def _run_job(url: str, sm, opts: WorkerOptions) -> tuple[float, float, int]:
@@ -68,15 +50,15 @@ def _run_job(url: str, sm, opts: WorkerOptions) -> tuple[float, float, int]:
 
 
 def in_process(tmp: str) -> dict:
-    url, sm = _db(os.path.join(tmp, "inproc.db"))
+    url, sm = seeded_sqlite(os.path.join(tmp, "inproc.db"))
     wall, duration, periods = _run_job(url, sm, WorkerOptions(
         rig="sim-1", database_url=url, pacing="lockstep", max_runs=1, cpu="auto"))
     return {"wall_s": wall, "duration_s": duration, "periods": periods}
 
 
 def node_process(tmp: str) -> dict:
-    url, sm = _db(os.path.join(tmp, "node.db"))
-    channel = _channel()
+    url, sm = seeded_sqlite(os.path.join(tmp, "node.db"))
+    channel = multicast_channel()
     env = {**os.environ, "VALVERIG_DATABASE_URL": url}
     node = subprocess.Popen([sys.executable, "-m", "valverig.cli", "rig-node", "--rig",
                              "sim-1", "--interface", "udp_multicast", "--channel", channel,
@@ -126,7 +108,7 @@ def round_trip(n: int = 5000) -> float:
 
     from valverig.bus.factory import open_bus
 
-    channel = _channel()
+    channel = multicast_channel()
     ready = mp.Event()
     p = mp.Process(target=_echo, args=(channel, ready))
     p.start()

@@ -12,27 +12,15 @@ import os
 import tempfile
 import time
 
-from _common import write
-from valverig import demo
-from valverig.db.migrate import upgrade
+from _common import seeded_sqlite, write
 from valverig.db.models import Job, Run
-from valverig.db.session import make_engine, make_sessionmaker, transaction
+from valverig.db.session import transaction
 from valverig.services import run_queue as runs_svc
 from valverig.worker.process import Worker, WorkerOptions
 
 
-def _db(path: str):
-    url = f"sqlite:///{path}"
-    eng = make_engine(url)
-    upgrade(eng)
-    sm = make_sessionmaker(eng)
-    with transaction(sm) as s:
-        demo.seed(s)
-    return url, sm
-
-
 def lockstep(tmp: str) -> dict:
-    url, sm = _db(os.path.join(tmp, "lockstep.db"))
+    url, sm = seeded_sqlite(os.path.join(tmp, "lockstep.db"))
     with transaction(sm) as s:
         run_id = runs_svc.queue(s, job_id=1, rig_name="sim-1", control_rate_hz=500.0).id
     w = Worker(WorkerOptions(rig="sim-1", database_url=url, pacing="lockstep", max_runs=1,
@@ -52,7 +40,7 @@ def lockstep(tmp: str) -> dict:
 
 
 def realtime(tmp: str, seconds: float) -> list[dict]:
-    url, sm = _db(os.path.join(tmp, "realtime.db"))
+    url, sm = seeded_sqlite(os.path.join(tmp, "realtime.db"))
     with transaction(sm) as s:
         job = s.get(Job, 1)
         job.sequence = [{"type": "hold", "duration_s": seconds}]
@@ -115,7 +103,7 @@ def sse_latency(tmp: str, seconds: float = 15.0) -> dict:
     from valverig.config import Settings
     from valverig.db import accounts
 
-    url, sm = _db(os.path.join(tmp, "sse.db"))
+    url, sm = seeded_sqlite(os.path.join(tmp, "sse.db"))
     with transaction(sm) as s:
         job = s.get(Job, 1)
         job.sequence = [{"type": "hold", "duration_s": seconds}]

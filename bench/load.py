@@ -11,7 +11,6 @@ import argparse
 import asyncio
 import json
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -22,15 +21,11 @@ import aiohttp
 import httpx
 import numpy as np
 
-from _common import write
+from _common import free_port, write
 
 PASSWORD = "load-bench-password"
 
 
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def main() -> None:
@@ -39,7 +34,7 @@ def main() -> None:
     ap.add_argument("--clients", type=int, default=50)
     args = ap.parse_args()
     tmp = tempfile.mkdtemp(prefix="valverig-load-")
-    port = _port()
+    port = free_port()
     env = {**os.environ, "VALVERIG_DATABASE_URL": f"sqlite:///{tmp}/load.db",
            "VALVERIG_ADMIN_PASSWORD": PASSWORD}
     py = [sys.executable, "-m", "valverig.cli"]

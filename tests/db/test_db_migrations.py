@@ -13,21 +13,10 @@ from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 from sqlalchemy import inspect, text
 
-from helpers.pg_schema import drop_postgres_schema, make_postgres_schema
 from valverig.config import Settings
 from valverig.db import migrate
 from valverig.db.models import Base
 from valverig.db.session import make_engine
-
-
-@pytest.fixture()
-def empty_url(db_kind, tmp_path):
-    if db_kind == "sqlite":
-        yield f"sqlite:///{tmp_path / 'fresh.db'}"
-    else:
-        url, schema = make_postgres_schema()
-        yield url
-        drop_postgres_schema(schema)
 
 
 def test_upgrade_from_empty_matches_the_models(empty_url):

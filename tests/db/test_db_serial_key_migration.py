@@ -6,7 +6,6 @@ SQLite and PostgreSQL, on a database made at the revision before."""
 from __future__ import annotations
 
 import importlib.util
-from collections.abc import Iterator
 from datetime import UTC, datetime
 
 import pytest
@@ -14,7 +13,6 @@ from alembic import command
 from alembic.script import ScriptDirectory
 from sqlalchemy import insert, inspect, select
 
-from helpers.pg_schema import drop_postgres_schema, make_postgres_schema
 from valverig.db import devices, migrate
 from valverig.db.errors import ConflictError
 from valverig.db.models import Device, Job
@@ -37,17 +35,8 @@ def _migration():
     return module
 
 
-@pytest.fixture()
-def url(db_kind, tmp_path) -> Iterator[str]:
-    if db_kind == "sqlite":
-        yield f"sqlite:///{tmp_path / 'old.db'}"
-    else:
-        u, schema = make_postgres_schema()
-        yield u
-        drop_postgres_schema(schema)
-
-
-def test_devices_stored_before_0008_get_unique_keys(url):
+def test_devices_stored_before_0008_get_unique_keys(empty_url):
+    url = empty_url
     before = ScriptDirectory.from_config(migrate.alembic_config()).get_revision(
         REVISION).down_revision
     assert isinstance(before, str)

@@ -4,13 +4,10 @@ computed once, equal to the expansion; a sequence that no longer expands keeps a
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
 
-import pytest
 from alembic import command
 from sqlalchemy import select, text
 
-from helpers.pg_schema import drop_postgres_schema, make_postgres_schema
 from valverig.db import migrate
 from valverig.db.models import Job, Profile
 from valverig.db.session import make_engine, make_sessionmaker, transaction
@@ -21,17 +18,8 @@ TOO_BIG = [{"type": "cycles", "count": 100_000, "steps": [{"type": "hold", "dura
             * 3}]
 
 
-@pytest.fixture()
-def url(db_kind, tmp_path) -> Iterator[str]:
-    if db_kind == "sqlite":
-        yield f"sqlite:///{tmp_path / 'old.db'}"
-    else:
-        u, schema = make_postgres_schema()
-        yield u
-        drop_postgres_schema(schema)
-
-
-def test_jobs_stored_before_0007_get_their_summary_backfilled(url):
+def test_jobs_stored_before_0007_get_their_summary_backfilled(empty_url):
+    url = empty_url
     engine = make_engine(url)
     try:
         migrate.upgrade(engine)
