@@ -8,7 +8,8 @@ third process (this test) listens on the same bus.
   300 ms (its status frames say so), the run is reaped "worker lost";
 - kill -9 of the node: the worker aborts within 300 ms ("rig lost"), commands the safe state
   and keeps serving (the next run, on a new node, finishes);
-- a node restarted mid-run: the run is aborted, not continued.
+- a node restarted mid-run: the run is aborted, not continued;
+- no node yet: a queued run waits in the queue (not aborted) until the rig is heard.
 """
 
 from __future__ import annotations
@@ -279,6 +280,24 @@ def test_kill_9_of_the_node_the_worker_aborts_within_300_ms_and_keeps_serving(db
                                                             "duration_s": 1.0}]})
     run = _wait_status(db, second, ("finished", "aborted"), 180)
     assert run.status == "finished", (run.abort_reason, bench.log("worker"))
+
+
+def test_a_run_waits_in_the_queue_while_the_rig_is_silent(db, bench):
+    """A worker claims runs only from a rig it hears: a node still starting (or restarting:
+    a loaded host may need many seconds for its imports and compiled plant) leaves the run
+    queued, where arming it would abort it ("did not arm"); once the node speaks the run
+    runs."""
+    bench.worker("lockstep", "--max-runs", "1")
+    wait_for(lambda: "silent" in bench.log("worker"), 120, "the worker to find the rig silent")
+    run_id = _queue(db, job={"name": "short", "sequence": [{"type": "hold",
+                                                            "duration_s": 1.0}]})
+    time.sleep(3.0)  # longer than the worker's poll and its arming's first retry
+    assert _run(db, run_id).status == "queued", bench.log("worker")
+    bench.node("lockstep")
+    run = _wait_status(db, run_id, ("finished", "aborted"), 180)
+    assert run.status == "finished", (run.abort_reason, bench.log("worker"))
+    log = bench.log("worker")
+    assert "rig sim-1: silent" in log and "rig sim-1: heard; claiming runs" in log
 
 
 def test_a_node_restarted_mid_run_aborts_the_run(db, bench):

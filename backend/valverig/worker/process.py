@@ -29,7 +29,7 @@ from ..physics.simulate import warm_up
 from ..snapshot import read_snapshot
 from .node_runs import raise_priority
 from .orphans import default_spool_dir, log_dirs, sweep
-from .rig import CanRig
+from .rig import RIG_HEARD_S, CanRig
 from .runner import Outcome, RunExecutor, worker_error
 from .store import LeaseLostError, RigBusyError, RunStore
 
@@ -160,6 +160,8 @@ class Worker:
         self.spool_dir = Path(opts.spool_dir) if opts.spool_dir else default_spool_dir()
         self.store = RunStore(self.engine, worker_id=self.worker_id, lease_s=opts.lease_s)
         self.runs_done = 0
+        self._heard = True  # whether the rig was heard at the last look (logged on changes)
+        self._opened_at = 0.0
         self._local = threading.local()
         self.node: Any = None  # the simulated rig node beside this worker (--simulated)
         self.rig: CanRig | None = None
@@ -216,6 +218,7 @@ class Worker:
         if cpu is not None:
             log.info("worker threads on CPU %d", cpu)
         self.registered = False
+        self._opened_at = time.monotonic()
         try:
             self.store.register_rig(o.rig)
             self.registered = True
@@ -262,6 +265,9 @@ class Worker:
                     except RigBusyError:
                         self.stop.wait(1.0)
                         continue
+                if not self._rig_heard():
+                    self.stop.wait(self.opts.poll_s)
+                    continue
                 try:
                     claimed = self.store.claim_next(self.opts.rig)
                 except (OperationalError, InterfaceError) as err:
@@ -277,6 +283,21 @@ class Worker:
             bg.join(timeout=2.0)
             self.close()
         return 0
+
+    def _rig_heard(self) -> bool:
+        """Whether the rig is there to take a run; the change is logged once each way."""
+        heard = self.rig is None or self.rig.heard()
+        if not heard and time.monotonic() - self._opened_at < RIG_HEARD_S:
+            return False  # just opened: the rig's first frames are on their way
+        if heard != self._heard:
+            self._heard = heard
+            if heard:
+                log.info("rig %s: heard; claiming runs", self.opts.rig)
+            else:
+                log.warning("rig %s: silent (no status or heartbeat frame for %.0f s); its "
+                            "runs wait in the queue until it is heard", self.opts.rig,
+                            RIG_HEARD_S)
+        return heard
 
     def run_one(self, claimed) -> None:
         """Execute one claimed run and record its outcome. A run can never end the worker:

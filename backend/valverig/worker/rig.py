@@ -63,6 +63,7 @@ RIG_LOST_S = 0.2  # real time: no sample for this long, the rig is lost (its wat
 LOCKSTEP_LOST_S = 1.0
 LOCKSTEP_STALE_S = 2.0
 ARM_S = 20.0  # arming: a simulated rig may load and compile its plant first
+RIG_HEARD_S = 1.0  # between runs: a rig silent this long is not there (it sends 10 frames/s)
 ARM_FAULT_S = 1.0  # arming: a fault the rig reports this long after the request is its answer
 RESEND_FIRST_S = 0.002  # lockstep: a sample not here by then is asked for again
 RESEND_MAX_S = 0.01  # and again at least this often (a resend costs one frame)
@@ -179,6 +180,10 @@ class Rig(ABC):
         """When any frame of the rig last arrived (monotonic)."""
 
     @abstractmethod
+    def _last_heard_at(self) -> float:
+        """When the rig's latest status or heartbeat arrived (monotonic; 0: never)."""
+
+    @abstractmethod
     def _check_status(self, run_id: int | None, *, interlocks: bool = True) -> None:
         """Raise RigInterlockError / RigRestartedError / RigBusError from what the rig and
         the transport report (``interlocks``: the rig's status too)."""
@@ -226,6 +231,12 @@ class Rig(ABC):
         finally:
             self._run = None
             self._release()
+
+    def heard(self, within_s: float = RIG_HEARD_S) -> bool:
+        """Whether the rig spoke (a status or heartbeat frame) within ``within_s``: a worker
+        claims a run only from a rig it hears, so that a node still starting (or restarting)
+        leaves the run waiting in the queue instead of aborting it for want of an arming."""
+        return time.monotonic() - self._last_heard_at() < within_s
 
     def hold_setpoint(self, setpoint_deg: float) -> None:
         """The positioner setpoint the safe state holds if the run ends now."""
@@ -490,6 +501,9 @@ class CanRig(Rig):
 
     def _last_frame_at(self) -> float:
         return self.link.last_frame_at
+
+    def _last_heard_at(self) -> float:
+        return max(self.link.status_at, self.link.rig_heartbeat_at)
 
     def io_status(self) -> dict | None:
         """The latest status frame as JSON (``rigs.io_status``), or None before one came."""
