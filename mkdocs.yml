@@ -27,6 +27,7 @@ nav:
       - The browser and the exports: frontend.md
       - Campaigns and robustness: campaigns.md
       - Command line: cli.md
+      - Scripts and CI: scripting.md
   - Running a lab:
       - Worker, CAN and safety: worker.md
       - Deployment: deployment.md

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import typer
 
-from . import accounts, rignode, service, simulation, worker
+from . import accounts, remote, rignode, service, simulation, worker
 
 
 def register_all(app: typer.Typer) -> None:
-    for mod in (simulation, service, worker, rignode, accounts):
+    for mod in (simulation, service, worker, rignode, accounts, remote):
         mod.register(app)
