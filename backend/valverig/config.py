@@ -65,6 +65,19 @@ class Settings(BaseSettings):
         64, ge=1, le=100_000, description="open event streams (/runs/{id}/events, "
         "/campaigns/{id}/events) per client address (429 with Retry-After beyond)"
     )
+    webhook_allowed_hosts: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="comma-separated hosts webhooks may be sent to: "
+        "host names, IP addresses or networks (10.1.0.0/16); empty: no webhook is accepted "
+        "(no requests into the lab network unless somebody allowed them)"
+    )
+    webhook_retry_first_s: float = Field(
+        10.0, ge=0.1, le=3600.0, description="a failed webhook delivery is tried again after "
+        "this, then after twice as long each time (at most 15 min apart)"
+    )
+    webhook_retry_for_s: float = Field(
+        3600.0, ge=1.0, le=7 * 86400.0, description="how long a webhook delivery is retried "
+        "before it is given up as failed"
+    )
 
     @field_validator("secret_key", "admin_password", "dask_scheduler", "spool_dir",
                      mode="before")
@@ -76,7 +89,7 @@ class Settings(BaseSettings):
             return None
         return v
 
-    @field_validator("cors_origins", mode="before")
+    @field_validator("cors_origins", "webhook_allowed_hosts", mode="before")
     @classmethod
     def _split_origins(cls, v: object) -> object:
         # an env var is a comma-separated list; a JSON list is for people who expect one
@@ -94,6 +107,14 @@ class Settings(BaseSettings):
     def _no_wildcard(cls, v: list[str]) -> list[str]:
         if any(o == "*" or "*" in o for o in v):
             raise ValueError("a wildcard CORS origin is refused: list the origins")
+        return v
+
+    @field_validator("webhook_allowed_hosts")
+    @classmethod
+    def _hosts(cls, v: list[str]) -> list[str]:
+        from .webhook_targets import parse_allowed
+
+        parse_allowed(v)  # raises ValueError naming the bad entry
         return v
 
     @property

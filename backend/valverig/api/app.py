@@ -17,6 +17,7 @@ from starlette.types import ASGIApp
 from valverig.config import Settings, get_settings
 from valverig.db.models import utcnow
 from valverig.db.session import make_engine, make_sessionmaker
+from valverig.services.webhooks import Dispatcher
 from valverig.version import SOFTWARE_VERSION
 
 from . import admission, errors
@@ -38,6 +39,7 @@ from .routes import (
     stats,
     tokens,
     users,
+    webhooks,
 )
 from .security import AppGuard
 from .security_headers import SecurityHeadersMiddleware
@@ -78,8 +80,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                               busy_timeout_ms=AUTH_BUSY_TIMEOUT_MS)
 
     @asynccontextmanager
-    async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
+    async def lifespan(app_: FastAPI) -> AsyncIterator[None]:
+        dispatcher = Dispatcher(
+            app_.state.sessionmaker, allowed_hosts=settings.webhook_allowed_hosts,
+            retry_first_s=settings.webhook_retry_first_s,
+            retry_for_s=settings.webhook_retry_for_s,
+            clock=lambda: app_.state.clock()).start()
+        app_.state.webhooks = dispatcher
         yield
+        dispatcher.stop()
         engine.dispose()
         auth_engine.dispose()
 
@@ -107,7 +116,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.clock = utcnow
     errors.install(app)
     for module in (health, auth, tokens, users, audit, profiles, devices, jobs, rigs, runs,
-                   campaigns, stats):
+                   campaigns, stats, webhooks):
         app.include_router(module.router, prefix=API_PREFIX)
     app.include_router(run_data.router, prefix=API_PREFIX)
     app.include_router(exports.router, prefix=API_PREFIX)
