@@ -33,6 +33,7 @@ from .physics.profiles import TorqueProfile, profile_from_dict
 from .physics.record import SimOptions
 from .physics.sequence import Step, parse_sequence
 from .physics.simulate import RunSpec
+from .validity import ValidityLimits
 
 SNAPSHOT_VERSION = 1
 
@@ -110,6 +111,9 @@ class RigPart(_Part):
     name: str | None = None
     simulated: bool = False
     parameters: RigParameters = Field(default_factory=RigParameters)
+    # the limits the run's validity is judged by (issue 18; None in snapshots stored
+    # before: the defaults)
+    validity_limits: ValidityLimits | None = None
 
 
 class RunSnapshot(_Part):
@@ -140,7 +144,10 @@ class RunSnapshot(_Part):
 
     def stored(self) -> dict[str, Any]:
         """The JSON stored on the run row."""
-        return self.model_dump(mode="json")
+        out = self.model_dump(mode="json")
+        if out["rig"].get("validity_limits") is None:
+            del out["rig"]["validity_limits"]  # as snapshots before it: nothing was set
+        return out
 
     def setup(self) -> RunSetup:
         """The run's set-up (:func:`resolve_setup`) as the simulated rig runs it: the device's

@@ -137,6 +137,21 @@ class Heartbeat:
 Frame = Command | Motion | Pressures | Status | Heartbeat | Arm
 
 
+def measurement_ranges() -> dict[str, tuple[float, float]]:
+    """The range a measured trace channel can carry in its CAN signal, within one quantum
+    of the signal's ends: a value beyond is a value pinned there (saturated; issue 18)."""
+    db = database()
+    out = {}
+    for channel, (message, signal) in {
+            "angle_deg": ("RigMeasureMotion", "Angle"),
+            "torque_nm": ("RigMeasureMotion", "ShaftTorque"),
+            "pressure_cap_bar": ("RigMeasurePressure", "PressureCap"),
+            "pressure_annulus_bar": ("RigMeasurePressure", "PressureAnnulus")}.items():
+        sg = db.get_message_by_name(message).get_signal_by_name(signal)
+        out[channel] = (float(sg.minimum) + abs(sg.scale), float(sg.maximum) - abs(sg.scale))
+    return out
+
+
 def _clip(v: float, lo: float, hi: float) -> float:
     return lo if v < lo else hi if v > hi else v
 

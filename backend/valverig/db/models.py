@@ -211,6 +211,9 @@ class Rig(Base):
     lease_expires_at: Mapped[datetime | None] = mapped_column(nullable=True)
     # the rig's latest status frame as its worker received it (null: none reported)
     io_status: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    # the limits its runs' validity is judged by (valverig.validity.ValidityLimits; null:
+    # the defaults), copied into each run's snapshot when it is queued (migration 0015)
+    validity_limits: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     revision: Mapped[int] = mapped_column(Integer, default=1)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(default=utcnow)
@@ -256,6 +259,7 @@ class Run(Base):
               "job_id", "rig_id", "operator", "torque_rms_error_pct"),
         # the archive's total for its usual filters (the fails; the passes), from an index
         Index("ix_runs_verdict_status", "verdict", "status"),
+        Index("ix_runs_validity_queued_at", "validity", "queued_at"),
     )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
@@ -283,6 +287,11 @@ class Run(Base):
     criteria_results: Mapped[list[Any] | None] = mapped_column(JSON, nullable=True)
     abort_reason: Mapped[str | None] = mapped_column(Text, nullable=True)
     loop_timing: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    # how valid the measurement behind the verdict is (valverig.validity: valid | degraded |
+    # invalid) and why, judged when the worker records the run's end (migration 0015; null:
+    # not judged, e.g. a run recorded before, or one its worker did not end)
+    validity: Mapped[str | None] = mapped_column(String(16), nullable=True)
+    validity_reasons: Mapped[list[Any] | None] = mapped_column(JSON, nullable=True)
     # metrics.torque_rms_error_pct when it is a number, computed by the database (migration
     # 0009: stored on PostgreSQL, virtual on SQLite); nothing writes it
     torque_rms_error_pct: Mapped[float | None] = mapped_column(

@@ -7,6 +7,7 @@ from sqlalchemy.orm import Session
 
 from valverig.errors import Issue
 from valverig.physics.parameters import RigParameters
+from valverig.validity import ValidityLimits
 
 from .common import check_revision
 from .errors import ConflictError, NotFoundError
@@ -35,14 +36,16 @@ def list_(session: Session, *, limit: int = 50, offset: int = 0) -> tuple[list[R
 
 def put(session: Session, name: str, *, description: str | None = None,
         simulated: bool | None = None, parameters: RigParameters | None = None,
-        status: str | None = None, if_match: int | None = None) -> tuple[Rig, bool]:
+        validity_limits: ValidityLimits | None = None, status: str | None = None,
+        if_match: int | None = None) -> tuple[Rig, bool]:
     """Create the rig or update the fields given (None keeps a field); (row, created)."""
     row = session.scalar(select(Rig).where(Rig.name == name))
     created = row is None
     if row is None:
         row = Rig(name=name, description=description or "", simulated=bool(simulated),
                   parameters=(parameters or RigParameters()).model_dump(mode="json"),
-                  status=status or "offline", revision=1)
+                  status=status or "offline", revision=1,
+                  validity_limits=_limits_json(validity_limits))
         session.add(row)
         session.flush()
         return row, created
@@ -58,10 +61,22 @@ def put(session: Session, name: str, *, description: str | None = None,
         row.simulated = simulated
     if parameters is not None:
         row.parameters = parameters.model_dump(mode="json")
+    if validity_limits is not None:
+        row.validity_limits = _limits_json(validity_limits)
     row.revision += 1
     row.updated_at = utcnow()
     session.flush()
     return row, created
+
+
+def _limits_json(limits: ValidityLimits | None) -> dict | None:
+    # only what was set: a default changed in a later release applies to rigs that kept it
+    return None if limits is None else limits.model_dump(mode="json", exclude_unset=True)
+
+
+def validity_limits_of(row: Rig) -> ValidityLimits:
+    """The rig's validity limits in force (the defaults where none were set)."""
+    return ValidityLimits.model_validate(row.validity_limits or {})
 
 
 def parameters_of(row: Rig) -> RigParameters:

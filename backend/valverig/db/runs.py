@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import ColumnElement, func, select, update
+from sqlalchemy import ColumnElement, func, or_, select, update
 from sqlalchemy.orm import Session, undefer
 
 from valverig.errors import Issue
@@ -53,6 +53,7 @@ def get(session: Session, run_id: int, *, with_snapshot: bool = True) -> Run:
 class RunFilter:
     status: list[str] | None = None
     verdict: list[str] | None = None
+    validity: list[str] | None = None  # valid, degraded, invalid; unjudged: NULL
     device: int | None = None
     profile: int | None = None
     profile_name: str | None = None
@@ -94,6 +95,12 @@ def list_(session: Session, *, filters: RunFilter, sort: str | None = None, limi
         conds.append(Run.status.in_(f.status))
     if f.verdict:
         conds.append(Run.verdict.in_(f.verdict))
+    if f.validity:
+        judged = [v for v in f.validity if v != "unjudged"]
+        either = [Run.validity.in_(judged)] if judged else []
+        if "unjudged" in f.validity:
+            either.append(Run.validity.is_(None))
+        conds.append(or_(*either))
     if f.device is not None:
         conds.append(Run.device_id == f.device)
     if f.profile is not None:

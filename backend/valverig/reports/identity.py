@@ -31,12 +31,16 @@ class RunIdentity:
     abort_reason: str | None
     calibration: str = "not recorded (queued before calibration records)"
     calibration_expired: bool = False
+    validity: str | None = None  # valverig.validity: valid | degraded | invalid (None: not judged)
+    validity_reasons: tuple[str, ...] = ()
 
     @classmethod
     def from_run(cls, *, run_id: int, status: str, verdict: str | None, rig: str,
                  operator: str | None, strategy: str, software_version: str,
                  started_at: datetime | None, finished_at: datetime | None,
-                 abort_reason: str | None, snapshot: Mapping[str, Any]) -> RunIdentity:
+                 abort_reason: str | None, snapshot: Mapping[str, Any],
+                 validity: str | None = None,
+                 validity_reasons: list[str] | None = None) -> RunIdentity:
         dev = snapshot.get("device") or {}
         prof = snapshot.get("profile") or {}
         job = snapshot.get("job") or {}
@@ -50,6 +54,7 @@ class RunIdentity:
                    strategy=strategy, software_version=software_version,
                    dbc_version=snapshot.get("dbc_version"), started_at=started_at,
                    finished_at=finished_at, abort_reason=abort_reason,
+                   validity=validity, validity_reasons=tuple(validity_reasons or ()),
                    **_calibration(snapshot.get("calibration")))
 
     @property

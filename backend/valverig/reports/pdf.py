@@ -23,6 +23,7 @@ from reportlab.lib.units import mm
 from reportlab.pdfgen.canvas import Canvas
 from reportlab.platypus import Image, Paragraph, SimpleDocTemplate, Spacer, Table, TableStyle
 
+from ..validity import verdict_label
 from .decimate import minmax_decimate
 from .identity import RunIdentity, local_time
 
@@ -127,6 +128,18 @@ def _story(ident: RunIdentity, png: bytes | None, metrics: Mapping[str, Any] | N
     story: list[Any] = [_p(f"Test report: run {ident.run_id}", h1)]
     verdict = (ident.verdict or "none (no criteria)") if ident.status == "finished" \
         else f"none (run {ident.status})"
+    # the verdict with the validity of its measurement, first: never a bare PASS for a run
+    # that was not measured as it should have been (issue 18)
+    label = verdict_label(ident.verdict, ident.validity, list(ident.validity_reasons)) \
+        if ident.verdict else verdict
+    vstyle = styles["Heading1"].clone("verdict", fontSize=14, spaceBefore=2,
+                                      textColor=OUTCOME_COLOURS.get(ident.verdict or "",
+                                                                    colors.black))
+    story.append(_p(f"Verdict: {label}", vstyle))
+    validity = ident.validity or "not judged (recorded before validity was judged)"
+    story.append(_p(f"Measurement validity: {validity}"
+                    + (": " + "; ".join(ident.validity_reasons) if ident.validity_reasons
+                       else ""), small))
     ident_rows = [
         ("device", f"{ident.device_serial} ({ident.device_model})"),
         ("profile", ident.profile_label), ("job", ident.job_label), ("rig", ident.rig),
@@ -178,10 +191,7 @@ def _story(ident: RunIdentity, png: bytes | None, metrics: Mapping[str, Any] | N
         story.append(ct)
     else:
         story.append(_p("No criteria.", small))
-    vstyle = styles["Heading1"].clone("verdict", fontSize=14, spaceBefore=6,
-                                      textColor=OUTCOME_COLOURS.get(ident.verdict or "",
-                                                                    colors.black))
-    story.append(_p(f"Verdict: {verdict.upper() if ident.verdict else verdict}", vstyle))
+    story.append(_p(f"Verdict: {label}", vstyle))
     if ident.calibration_expired:
         warn = styles["Heading2"].clone("warn", textColor=OUTCOME_COLOURS.get("fail",
                                                                              colors.red))

@@ -16,6 +16,7 @@ from valverig.errors import Issue
 from valverig.physics.sequence import expand
 from valverig.physics.sizing import DEFAULT_SAFETY_FACTOR
 from valverig.snapshot import DevicePart, JobPart, ProfilePart, RigPart, RunSnapshot, SequencePart
+from valverig.validity import ValidityLimits
 from valverig.version import SOFTWARE_VERSION
 
 from .job_checks import JobRun, checks_of, job_run, refuse_checks, refuse_unrunnable, runnable_check
@@ -42,7 +43,8 @@ def _snapshot(jr: JobRun, *, duration_s: float, checks: dict[str, Any]) -> RunSn
         criteria=criteria.model_dump(mode="json", exclude_none=True),
         criteria_text=[str(c) for c in criteria.items()],
         controller=setup.controller, controller_overrides=job.controller_overrides,
-        rig=RigPart(id=rig.id, name=rig.name, simulated=rig.simulated, parameters=setup.rig),
+        rig=RigPart(id=rig.id, name=rig.name, simulated=rig.simulated, parameters=setup.rig,
+                    validity_limits=ValidityLimits.model_validate(rig.validity_limits or {})),
         pressure_needed_bar=jr.pressure_needed_bar,
         safety_factor=job.safety_factor if job.safety_factor is not None
         else DEFAULT_SAFETY_FACTOR,

@@ -218,7 +218,6 @@ class Worker:
         if cpu is not None:
             log.info("worker threads on CPU %d", cpu)
         self.registered = False
-        self._opened_at = time.monotonic()
         try:
             self.store.register_rig(o.rig)
             self.registered = True
@@ -249,6 +248,7 @@ class Worker:
                                     stop=self.stop, scratch_dir=self.spool_dir,
                                     log_owner=self.worker_id)
         self._sweep_can_logs()
+        self._opened_at = time.monotonic()  # the rig's first frames are due from here
 
     def serve_forever(self) -> int:
         bg = threading.Thread(target=self._background, name="worker-heartbeat", daemon=True)

@@ -32,7 +32,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ..bus.codec import Distributor, Mode
+from ..bus.codec import Distributor, Mode, measurement_ranges
 from ..criteria import Criteria, evaluate, verdict
 from ..physics.controllers.base import controller_init, mref_at
 from ..physics.controllers.common import NC, NO, O_DIST, O_I, O_MFEED, O_MREF, O_PREF
@@ -71,6 +71,8 @@ _METRIC_CHANNELS = ("time_s", "setpoint_deg", "angle_deg", "torque_ref_nm", "tor
                     "available_torque_nm")
 _COLS = [TRACE_CHANNELS.index(c) for c in WORKER_CHANNELS]
 _KEEP_COLS = [TRACE_CHANNELS.index(c) for c in _METRIC_CHANNELS]
+# each measured channel's column and the range its CAN signal carries (saturation)
+_RANGES = [(c, TRACE_CHANNELS.index(c), lo, hi) for c, (lo, hi) in measurement_ranges().items()]
 _I_T, _I_A, _I_AV = (TRACE_CHANNELS.index(c) for c in ("time_s", "angle_deg",
                                                          "available_torque_nm"))
 CANCEL_POLL_S = 0.05
@@ -174,6 +176,7 @@ class _Run:
     block: np.ndarray | None = None
     n_block: int = 0
     samples: int = 0
+    saturated: dict[str, int] = field(default_factory=dict)  # samples at a signal's end
     avail_model: Any = None
     rated_torque_nm: float | None = None
     writer: Any = None
@@ -296,6 +299,11 @@ class RunExecutor:
                                                      run.prep.seq, run.avail_model,
                                                      run.rated_torque_nm)
         run.kept.append(block[:nb, _KEEP_COLS])
+        for name, col, lo, hi in _RANGES:
+            v = block[:nb, col]
+            n = int(np.count_nonzero((v <= lo) | (v >= hi)))
+            if n:
+                run.saturated[name] = run.saturated.get(name, 0) + n
         run.writer.put({c: block[:nb, j].copy()
                         for c, j in zip(WORKER_CHANNELS, _COLS, strict=True)})
 
@@ -467,6 +475,10 @@ class RunExecutor:
         stats = timing.stats() if run.prep is not None and timing.started else None
         if stats is not None and run.t0_unix is not None:
             stats["t0_unix_s"] = run.t0_unix  # wall time of the sequence's t = 0
+        if run.prep is not None and run.commanded:
+            # what the run's validity is judged by, beside the timing (valverig.validity)
+            stats = {**(stats or {}), "pacing": self.pacing, "samples": run.samples,
+                     "saturated": run.saturated}
         if run.commanded:
             link = self.rig.stats.to_dict()
             stats = {**(stats or {}), "link": link} if stats is not None or any(

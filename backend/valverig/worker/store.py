@@ -52,6 +52,7 @@ from valverig.db import artifacts, leases, traces
 from valverig.db.models import TERMINAL_STATUSES, VERDICTS, Rig, Run
 from valverig.db.rundata import unit_from_name
 from valverig.db.session import make_sessionmaker
+from valverig.validity import ValidityLimits, judge
 
 from .reaper import WriteStalls, reap_pass
 from .tracewriter import TraceWriter
@@ -98,6 +99,24 @@ def _finite_json(value: Any) -> Any:
     if hasattr(value, "item") and callable(value.item):  # numpy scalars
         return _finite_json(value.item())
     return value
+
+
+def _judge(session: Session, run_id: int, loop_stats: dict | None
+           ) -> tuple[str | None, list[str] | None]:
+    """The run's validity by the limits and calibration state of its snapshot; (None,
+    None) for an outcome without the loop's statistics (a run that never started)."""
+    if not loop_stats:
+        return None, None
+    snap = session.execute(select(Run.snapshot).where(Run.id == run_id)).scalar()
+    snap = snap if isinstance(snap, dict) else {}
+    try:
+        limits = ValidityLimits.model_validate((snap.get("rig") or {}).get("validity_limits")
+                                               or {})
+    except ValueError:
+        limits = ValidityLimits()
+    state, reasons = judge(loop_stats, snap.get("calibration"), limits,
+                           simulated_rig=bool((snap.get("rig") or {}).get("simulated")))
+    return state, reasons
 
 
 class RunStore:
@@ -312,6 +331,7 @@ class RunStore:
                              f"{verdict!r}")
         d = self._dialect
         with self.stalls.write(self._factory) as session:
+            validity, reasons = _judge(session, run_id, loop_stats)
             done = session.execute(
                 Run.__table__.update()
                 .where(Run.id == run_id, Run.status == "running",
@@ -320,7 +340,8 @@ class RunStore:
                         metrics=_finite_json(metrics),
                         criteria_results=_finite_json(list(criteria_results or [])),
                         verdict=verdict, abort_reason=abort_reason,
-                        loop_timing=_finite_json(loop_stats))
+                        loop_timing=_finite_json(loop_stats), validity=validity,
+                        validity_reasons=reasons)
             ).rowcount
             if not done:
                 self._require_lease(session, run_id)

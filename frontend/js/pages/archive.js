@@ -8,7 +8,7 @@ import { navigate } from "../router.js";
 import { select, input, field } from "../ui.js";
 import { isoToWall, wallToIso, timeZone } from "../time.js";
 
-const FILTERS = ["verdict", "status", "device", "profile", "job", "rig", "since", "until"];
+const FILTERS = ["verdict", "validity", "status", "device", "profile", "job", "rig", "since", "until"];
 const PAGE = 25;
 
 export async function archivePage(ctx) {
@@ -26,6 +26,7 @@ export async function archivePage(ctx) {
   const zone = timeZone();
   const form = h("form", { class: "filters card", id: "archive-filters", "aria-label": "Filter the archive" },
     field("Verdict", select("verdict", [["", "any"], ["pass", "pass"], ["marginal", "marginal"], ["fail", "fail"]], params.verdict)),
+    field("Validity", select("validity", [["", "any"], ["valid", "valid"], ["degraded", "degraded"], ["invalid", "invalid"], ["unjudged", "not judged"]], params.validity)),
     field("Status", select("status", [["", "any"], ...["queued", "running", "finished", "aborted", "cancelled"].map((s) => [s, s])], params.status)),
     field("Device", select("device", [["", "any"], ...devices.map((d) => [d.id, d.serial])], params.device)),
     field("Profile", select("profile", [["", "any"], ...profiles.map((p) => [p.id, `${p.name} v${p.version}`])], params.profile)),
@@ -58,7 +59,9 @@ export async function archivePage(ctx) {
     const judged = r.status === "finished";
     return h("tr", { dataset: { run: r.id } },
       h("td", {}, h("a", { href: `/runs/${r.id}` }, `run ${r.id}`)), h("td", {}, badge(r.status)),
-      h("td", {}, r.verdict ? badge(r.verdict) : h("span", { class: "muted" }, judged ? "no criteria" : "not judged")),
+      h("td", {}, r.verdict ? badge(r.verdict) : h("span", { class: "muted" }, judged ? "no criteria" : "not judged"),
+        r.verdict && (r.validity === "degraded" || r.validity === "invalid")
+          ? h("span", { class: `validity ${r.validity}`, title: (r.validity_reasons || []).join("; ") }, ` ${r.validity}`) : null),
       h("td", {}, d ? d.serial : r.device_id), h("td", {}, p ? `${p.name} v${p.version}` : r.profile_id), h("td", {}, j ? j.name : r.job_id), h("td", {}, r.rig),
       h("td", {}, r.operator || "–"), h("td", { class: "time" }, fmtTime(r.queued_at)), h("td", { class: "time" }, fmtTime(r.started_at)),
       h("td", { class: "time" }, fmtTime(r.finished_at)),

@@ -23,8 +23,12 @@ export async function runPage(ctx) {
   if (!ctx.alive()) return;
   const snap = run.snapshot || {};
   const statusBadge = h("span", { id: "run-status" }, badge(run.status));
+  const notValid = run.validity === "degraded" || run.validity === "invalid";
   put(ctx.main, h("h1", {}, `Run ${run.id} `, statusBadge, " ",
-    run.verdict ? h("span", { class: `verdict ${run.verdict}`, id: "run-verdict" }, run.verdict.toUpperCase()) : null));
+    run.verdict ? h("span", { class: `verdict ${run.verdict}`, id: "run-verdict" }, run.verdict.toUpperCase()) : null,
+    // never a bare PASS for a measurement that was not valid (issue 18)
+    run.verdict && notValid ? h("span", { class: `validity ${run.validity}`, id: "run-validity" }, ` — ${run.validity}`) : null));
+  if (notValid) put(ctx.main, validityBanner(run));
   const ident = identity(run, snap);
   put(ctx.main, ident);
   if (!TERMINAL.has(run.status)) {
@@ -70,6 +74,16 @@ export async function runPage(ctx) {
     if (!ctx.alive()) { extra.forEach((u) => u.destroy()); return; }
     ctx.onCleanup(() => extra.forEach((u) => u.destroy()));
   } catch (err) { tt.append(h("p", { class: "error" }, err.message)); }
+}
+
+export function validityBanner(run) {
+  const invalid = run.validity === "invalid";
+  return h("div", { class: `card ${invalid ? "error" : "warning"}`, id: "validity-banner", role: "note" },
+    h("p", {}, h("strong", { id: "verdict-label" }, run.verdict_label || `${run.validity}`)),
+    h("p", {}, invalid
+      ? "The measurement behind this result is invalid: do not use the verdict as a quality record; run the unit again."
+      : "The measurement behind this result is degraded: the verdict stands, but say so when you file it."),
+    h("ul", { id: "validity-reasons" }, ...(run.validity_reasons || []).map((r) => h("li", {}, r))));
 }
 
 export function abortCard(run) {

@@ -47,7 +47,8 @@ def _identity(run: Run) -> RunIdentity:
         run_id=run.id, status=run.status, verdict=run.verdict, rig=run.rig.name,
         operator=run.operator, strategy=run.strategy, software_version=run.software_version,
         started_at=run.started_at, finished_at=run.finished_at,
-        abort_reason=run.abort_reason, snapshot=run.snapshot)
+        abort_reason=run.abort_reason, snapshot=run.snapshot, validity=run.validity,
+        validity_reasons=run.validity_reasons)
 
 
 def _full_trace(session: SessionDep, run_id: int) -> tuple[dict, dict[str, str]]:

@@ -36,6 +36,7 @@ def rig_public(row: Rig, session: Session) -> RigPublic:
             "last_heartbeat_at", "io_status", "parameters", "revision", "created_at",
             "updated_at")},
         "pressure_limit_bar": svc.parameters_of(row).pressure_limit_bar,
+        "validity_limits": svc.validity_limits_of(row),
     })
 
 

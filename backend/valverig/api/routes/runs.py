@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import re
 from datetime import UTC, datetime
-from typing import Annotated, get_args
+from typing import Annotated, Literal, get_args
 
 from fastapi import APIRouter, Depends, Query
 from pydantic import AfterValidator, BeforeValidator
@@ -18,17 +18,20 @@ from valverig.db import runs as svc
 from valverig.db.errors import InvalidError
 from valverig.db.models import Run
 from valverig.errors import Issue
+from valverig.validity import verdict_label
 
 router = APIRouter(prefix="/runs", tags=["runs"], route_class=StrictJSONRoute)
 
 _FIELDS = ("id", "job_id", "profile_id", "device_id", "status", "verdict", "strategy",
            "cancel_requested", "queued_at", "started_at", "finished_at", "operator",
            "software_version", "expected_duration_s", "metrics", "criteria_results",
-           "abort_reason", "loop_timing")
+           "abort_reason", "loop_timing", "validity", "validity_reasons")
+ValidityFilter = Literal["valid", "degraded", "invalid", "unjudged"]
 
 
 def _summary_dict(row: Run) -> dict:
-    return {**{k: getattr(row, k) for k in _FIELDS}, "rig": row.rig.name}
+    return {**{k: getattr(row, k) for k in _FIELDS}, "rig": row.rig.name,
+            "verdict_label": verdict_label(row.verdict, row.validity, row.validity_reasons)}
 
 
 def run_summary(row: Run) -> RunSummary:
@@ -101,6 +104,9 @@ def archive_filter(
                       "aborted, cancelled; repeatable or comma-separated")] = None,
     verdict: Annotated[list[str] | None, Query(description="pass, marginal, fail; repeatable "
                        "or comma-separated")] = None,
+    validity: Annotated[list[str] | None, Query(description="valid, degraded, invalid, "
+                        "unjudged (recorded before validity was judged); repeatable or "
+                        "comma-separated")] = None,
     device: Annotated[int | None, Query(ge=1, le=MAX_ID, description="device id")] = None,
     profile: Annotated[int | None, Query(ge=1, le=MAX_ID, description="profile version id")] = None,
     profile_name: Annotated[str | None, Query(description="all versions of a profile")] = None,
@@ -112,7 +118,8 @@ def archive_filter(
     """The archive's filters (GET /runs and GET /runs.csv)."""
     check_time_range(since, until)
     return svc.RunFilter(status=_split(status, "status", RunStatus),
-                         verdict=_split(verdict, "verdict", Verdict), device=device,
+                         verdict=_split(verdict, "verdict", Verdict),
+                         validity=_split(validity, "validity", ValidityFilter), device=device,
                          profile=profile, profile_name=profile_name, job=job, rig=rig,
                          since=since, until=until)
 

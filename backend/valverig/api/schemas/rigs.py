@@ -10,6 +10,7 @@ from pydantic import Field, field_validator
 
 from valverig.physics.parameters import RigParameters
 from valverig.physics.profiles import MIN_RUN_DEG, dead_centre_deg
+from valverig.validity import ValidityLimits
 
 from .common import PublicModel, StrictModel, UtcDatetime
 
@@ -23,6 +24,9 @@ class RigPut(StrictModel):
     description: str | None = Field(None, max_length=2000)
     simulated: bool | None = None
     parameters: RigParameters | None = None
+    validity_limits: ValidityLimits | None = Field(
+        None, description="the limits its runs' validity is judged by (a partial object: "
+        "the rest are the defaults); copied into each run's snapshot when it is queued")
     status: Literal["offline", "maintenance"] | None = Field(
         None, description="what an admin may set; idle/running/fault are kept by the worker"
     )
@@ -107,6 +111,8 @@ class RigPublic(PublicModel):
         None, description="the rig's interlocks and I/O state from its latest status frame "
         "(null: no worker reports one)")
     parameters: dict[str, Any]
+    validity_limits: ValidityLimits = Field(description="the limits in force (defaults "
+                                            "where none were set)")
     pressure_limit_bar: float
     calibration: CalibrationState
     revision: int

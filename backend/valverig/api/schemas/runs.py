@@ -59,6 +59,14 @@ class RunSummary(PublicModel):
     criteria_results: list[CriterionResultOut] | None
     abort_reason: str | None
     loop_timing: dict[str, Any] | None
+    validity: Literal["valid", "degraded", "invalid"] | None = Field(
+        None, description="how valid the measurement behind the verdict is (null: not "
+        "judged: recorded before validity was, or the run never started)")
+    validity_reasons: list[str] | None = Field(
+        None, description="why the run is degraded or invalid, worst first")
+    verdict_label: str | None = Field(
+        None, description="the verdict as it is shown and reported: `PASS`, or `PASS — "
+        "degraded: <reasons>` (never a bare PASS for a run that is not valid)")
 
 
 class RunPublic(RunSummary):
