@@ -10,7 +10,9 @@ a finished run) reads chunks itself. Events::
 
     event: status                                 on connect and on every change
     data: {"run_id", "status", "verdict", "cancel_requested", "abort_reason",
-           "started_at", "finished_at"}
+           "started_at", "finished_at", "prompt"}   (prompt: {message, step, since,
+                                                     timeout_s} while the run waits for
+                                                     the operator, else null)
 
     event: channels                               once the trace's channels are known
     data: {"channels": [...], "units": {...}}

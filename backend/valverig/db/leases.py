@@ -34,7 +34,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import Session
 
-from .models import Rig, Run, UTCDateTime
+from .models import ACTIVE_STATUSES, Rig, Run, UTCDateTime
 
 WORKER_LOST = "worker lost"
 REAP_GRACE_S = 10.0  # the default lease: after a database restart, every worker renews first
@@ -89,15 +89,16 @@ def settled_since_restart(dialect: str, grace_s: float) -> ColumnElement[bool]:
 
 
 def reap_expired(session: Session, *, grace_s: float = REAP_GRACE_S) -> list[int]:
-    """Abort the running runs whose lease expired ("worker lost") and free their rigs; take
-    rigs whose lease expired offline. Returns the ids of the runs aborted by this call. The
-    caller commits (use a writing transaction: ``transaction(factory)``)."""
+    """Abort the running runs (those waiting at an operator prompt too) whose lease expired
+    ("worker lost") and free their rigs; take rigs whose lease expired offline. Returns the
+    ids of the runs aborted by this call. The caller commits (use a writing transaction:
+    ``transaction(factory)``)."""
     d = dialect_of(session)
     now = db_now(d)
     settled = settled_since_restart(d, grace_s)
     ids = list(session.scalars(
         select(Run.id)
-        .where(Run.status == "running", Run.lease_expires_at.is_not(None),
+        .where(Run.status.in_(ACTIVE_STATUSES), Run.lease_expires_at.is_not(None),
                Run.lease_expires_at < now, settled)
         .order_by(Run.id)
         .with_for_update(skip_locked=True)
@@ -105,9 +106,10 @@ def reap_expired(session: Session, *, grace_s: float = REAP_GRACE_S) -> list[int
     if ids:
         session.execute(
             Run.__table__.update()
-            .where(Run.id.in_(ids), Run.status == "running")
+            .where(Run.id.in_(ids), Run.status.in_(ACTIVE_STATUSES))
             .values(status="aborted", abort_reason=WORKER_LOST, finished_at=now,
-                    lease_expires_at=None)
+                    lease_expires_at=None, prompt_message=None, prompt_step=None,
+                    prompt_since=None, prompt_timeout_s=None)
         )
         session.execute(
             Rig.__table__.update()

@@ -45,8 +45,11 @@ NAMING_CONVENTION = {
     "pk": "pk_%(table_name)s",
 }
 
-RUN_STATUSES = ("queued", "running", "finished", "aborted", "cancelled")
+RUN_STATUSES = ("queued", "running", "waiting_for_operator", "finished", "aborted",
+                "cancelled")
 TERMINAL_STATUSES = ("finished", "aborted", "cancelled")
+# a run its worker holds (lease, rig): running, or stopped at an operator prompt (issue 17)
+ACTIVE_STATUSES = ("running", "waiting_for_operator")
 VERDICTS = ("pass", "marginal", "fail")
 RIG_STATUSES = ("offline", "idle", "running", "maintenance", "fault")
 STRATEGIES = ("pressure_limitation", "flow_control")
@@ -294,6 +297,13 @@ class Run(Base):
     # the trace's channel names (in chunk order) and their units, set when the trace starts
     trace_channels: Mapped[list[Any] | None] = mapped_column(JSON, nullable=True)
     trace_units: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    # the operator prompt the run waits at (status waiting_for_operator; migration 0013):
+    # its message, top-level step index, since when (database clock) and timeout; null
+    # otherwise (the confirmation is in the audit trail)
+    prompt_message: Mapped[str | None] = mapped_column(Text, nullable=True)
+    prompt_step: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    prompt_since: Mapped[datetime | None] = mapped_column(nullable=True)
+    prompt_timeout_s: Mapped[float | None] = mapped_column(Float, nullable=True)
     # the full record of what the run ran with; the archive list never loads it
     snapshot: Mapped[dict[str, Any]] = deferred(mapped_column(JSON, nullable=False))
 

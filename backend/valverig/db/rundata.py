@@ -48,12 +48,25 @@ class RunState:
     abort_reason: str | None
     started_at: datetime | None
     finished_at: datetime | None
+    # the operator prompt waited at (status waiting_for_operator), else None
+    prompt_message: str | None = None
+    prompt_step: int | None = None
+    prompt_since: datetime | None = None
+    prompt_timeout_s: float | None = None
+
+    def prompt_json(self) -> dict[str, object] | None:
+        if self.status != "waiting_for_operator" or self.prompt_message is None:
+            return None
+        return {"message": self.prompt_message, "step": self.prompt_step,
+                "since": self.prompt_since.isoformat() if self.prompt_since else None,
+                "timeout_s": self.prompt_timeout_s}
 
     def to_json(self) -> dict[str, object]:
         return {"run_id": self.run_id, "status": self.status, "verdict": self.verdict,
                 "cancel_requested": self.cancel_requested, "abort_reason": self.abort_reason,
                 "started_at": self.started_at.isoformat() if self.started_at else None,
-                "finished_at": self.finished_at.isoformat() if self.finished_at else None}
+                "finished_at": self.finished_at.isoformat() if self.finished_at else None,
+                "prompt": self.prompt_json()}
 
 
 @dataclass(frozen=True)
@@ -74,7 +87,8 @@ class Chunk:
 def run_state(session: Session, run_id: int) -> RunState:
     row = session.execute(
         select(Run.id, Run.status, Run.verdict, Run.cancel_requested, Run.abort_reason,
-               Run.started_at, Run.finished_at).where(Run.id == run_id)
+               Run.started_at, Run.finished_at, Run.prompt_message, Run.prompt_step,
+               Run.prompt_since, Run.prompt_timeout_s).where(Run.id == run_id)
     ).one_or_none()
     if row is None:
         raise NotFoundError([Issue(("run_id",), f"run {run_id} does not exist")], where="path")

@@ -14,7 +14,7 @@ from valverig.errors import Issue
 
 from . import rigs as rigs_svc
 from .errors import ConflictError, InvalidError, NotFoundError
-from .models import TERMINAL_STATUSES, Profile, Rig, Run, utcnow
+from .models import ACTIVE_STATUSES, TERMINAL_STATUSES, Profile, Rig, Run, utcnow
 
 SORTABLE = {
     "id": Run.id, "queued_at": Run.queued_at, "started_at": Run.started_at,
@@ -115,8 +115,9 @@ def list_(session: Session, *, filters: RunFilter, sort: str | None = None, limi
 
 
 def cancel(session: Session, run_id: int) -> Run:
-    """A queued run is cancelled at once; a running one is asked to stop (its worker sees
-    ``cancel_requested``); a finished one cannot be cancelled (409)."""
+    """A queued run is cancelled at once; a running one (or one waiting for the operator) is
+    asked to stop (its worker sees ``cancel_requested``); a finished one cannot be cancelled
+    (409)."""
     now = utcnow()
     # conditional updates: a worker may claim the run between our read and our write
     done = session.execute(
@@ -126,7 +127,7 @@ def cancel(session: Session, run_id: int) -> Run:
     ).rowcount
     if not done:
         session.execute(
-            update(Run).where(Run.id == run_id, Run.status == "running")
+            update(Run).where(Run.id == run_id, Run.status.in_(ACTIVE_STATUSES))
             .values(cancel_requested=True).execution_options(synchronize_session=False)
         )
     session.expire_all()
@@ -136,6 +137,33 @@ def cancel(session: Session, run_id: int) -> Run:
                                    "or running run can be cancelled")], where="path",
                             type="state")
     return row
+
+
+def confirm_prompt(session: Session, run_id: int, *, step: int | None = None) -> Run:
+    """The operator's confirmation of the prompt the run waits at: the run is ``running``
+    again and its worker goes on (it polls the status). 409 naming the reason when the run is
+    not waiting for the operator, or (``step`` given) waits at another step's prompt."""
+    conds = [Run.id == run_id, Run.status == "waiting_for_operator"]
+    if step is not None:
+        conds.append(Run.prompt_step == step)
+    # one conditional update: the worker may time the prompt out between a read and a write
+    done = session.execute(
+        update(Run).where(*conds)
+        .values(status="running", prompt_message=None, prompt_step=None, prompt_since=None,
+                prompt_timeout_s=None)
+        .execution_options(synchronize_session=False)
+    ).rowcount
+    session.expire_all()
+    row = get(session, run_id)
+    if done:
+        return row
+    if row.status == "waiting_for_operator":
+        raise ConflictError([Issue(("step",), f"run {run_id} waits at the prompt of step "
+                                   f"{row.prompt_step}, not of step {step}")], where="body",
+                            type="state")
+    raise ConflictError([Issue(("run_id",), f"run {run_id} is {row.status}, not waiting for the "
+                               "operator; only a run waiting at a prompt can be confirmed")],
+                        where="path", type="state")
 
 
 def pick_rig(session: Session, rig_name: str | None) -> Rig:

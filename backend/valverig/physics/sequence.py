@@ -21,6 +21,16 @@ Test types of the valve standards (issue 7), each expanding into the primitives 
   nominal speed, hold, ramp slowly to ``to_deg``, hold, ramp back, hold (dead band and
   hysteresis, dynamic error band).
 
+Operator prompts (issue 17):
+
+- ``prompt {message, timeout_s?}``: the run stops at this point of the sequence, the rig in
+  its safe hold, until the operator confirms (``POST /runs/{id}/confirm``); no answer within
+  ``timeout_s`` (default :data:`DEFAULT_PROMPT_TIMEOUT_S`) aborts the run. A prompt takes no
+  sequence time: it makes no segment, and the expansion lists it in
+  :attr:`ExpandedSequence.prompts` at the time where the sequence stands when it comes. It is
+  a top-level step (not inside ``cycles``), and a step must follow it. The offline simulator
+  confirms every prompt at once.
+
 Every segment carries a ``role`` (plain, step, loop leg) so the trace metrics
 (:mod:`valverig.physics.trace_metrics`) know what each part of the run was for.
 
@@ -37,6 +47,7 @@ milliseconds, naming the step (and its ``count`` or ``positions_deg``) that pass
 from __future__ import annotations
 
 import math
+import unicodedata
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
@@ -63,6 +74,10 @@ MAX_SEGMENTS = 200_000
 MAX_PRIMITIVES = 2 * MAX_SEGMENTS
 
 HOLD, RAMP = 0, 1
+PROMPT = -1  # a primitive of the expansion only: it makes no segment
+DEFAULT_PROMPT_TIMEOUT_S = 600.0
+MAX_PROMPT_TIMEOUT_S = 86400.0
+MAX_PROMPT_CHARS = 500
 ROLE_PLAIN, ROLE_STEP, ROLE_LOOP = 0, 1, 2
 DEFAULT_SETTLE_S = 5.0
 
@@ -91,6 +106,34 @@ class Stroke(_Step):
     open_hold_s: float = Field(2.0, ge=1.5, le=3600.0, description="hold open (reversal)")
 
 
+def _prompt_message(v: str) -> str:
+    text = v.strip()
+    if not text:
+        raise ValueError("the message is empty: say what the operator is to do")
+    bad = next((c for c in text if unicodedata.category(c) in ("Cc", "Cf", "Zl", "Zp")),
+               None)
+    if bad is not None:
+        raise ValueError(f"the message holds the control character U+{ord(bad):04X}: one "
+                         "line of plain text")
+    return text
+
+
+class Prompt(_Step):
+    """``prompt``: wait for the operator's confirmation, the rig in its safe hold."""
+
+    type: Literal["prompt"] = "prompt"
+    message: str = Field(min_length=1, max_length=MAX_PROMPT_CHARS,
+                         description="what the operator is to do before confirming (one line)")
+    timeout_s: float = Field(
+        DEFAULT_PROMPT_TIMEOUT_S, ge=1.0, le=MAX_PROMPT_TIMEOUT_S,
+        description="no confirmation within this time aborts the run")
+
+    @field_validator("message")
+    @classmethod
+    def _message(cls, v: str) -> str:
+        return _prompt_message(v)
+
+
 class Cycles(_Step):
     type: Literal["cycles"] = "cycles"
     count: int = Field(ge=1, le=100_000)
@@ -99,6 +142,14 @@ class Cycles(_Step):
         description="closed-end hold between repetitions (replaces the next start hold)",
     )
     steps: list[Step] = Field(default_factory=lambda: [Stroke()], min_length=1, max_length=1000)
+
+    @field_validator("steps")
+    @classmethod
+    def _no_prompt(cls, v: list) -> list:
+        if any(isinstance(s, Prompt) for s in v):
+            raise ValueError("a prompt cannot be repeated inside cycles: put it between "
+                             "steps at the top level of the sequence")
+        return v
 
 
 class StepChange(_Step):
@@ -170,7 +221,7 @@ class RampLoop(_Step):
         return self
 
 
-Step = Annotated[Hold | Ramp | Stroke | Cycles | StepChange | StepSeries | RampLoop,
+Step = Annotated[Hold | Ramp | Stroke | Cycles | StepChange | StepSeries | RampLoop | Prompt,
                  Field(discriminator="type")]
 Cycles.model_rebuild()
 SequenceSpec = list[Step]
@@ -194,6 +245,16 @@ def parse_sequence(data) -> list[Step]:
     return steps
 
 
+def check_prompts(steps: list[Step]) -> None:
+    """A prompt must be followed by a step that does something: one at the end of the
+    sequence would hold a run that has nothing left to do (SequenceError naming it)."""
+    for j in range(len(steps) - 1, -1, -1):
+        if not isinstance(steps[j], Prompt):
+            return
+        raise SequenceError([Issue((j,), "a prompt at the end of the sequence has nothing "
+                                   "to wait for: put it before a step")])
+
+
 def dump_sequence(steps: list[Step]) -> list[dict]:
     return [s.model_dump() for s in steps]
 
@@ -215,6 +276,8 @@ class ExpandedSequence:
     next_dir: np.ndarray
     run_deg: float
     role: np.ndarray | None = None  # ROLE_* per segment (None: all plain)
+    prompts: tuple[PromptPoint, ...] = ()  # in sequence order
+
 
     def roles(self) -> np.ndarray:
         return self.role if self.role is not None else np.zeros(self.n, dtype=np.int64)
@@ -250,19 +313,39 @@ class ExpandedSequence:
 _ROLE_NAMES = {ROLE_PLAIN: "plain", ROLE_STEP: "step", ROLE_LOOP: "loop"}
 
 
+@dataclass(frozen=True)
+class PromptPoint:
+    """A prompt of the sequence: at sequence time ``t_s`` (before the segment that starts
+    there), the top-level ``step`` index, its ``message`` and ``timeout_s``."""
+
+    t_s: float
+    step: int
+    message: str
+    timeout_s: float
+
+    def period(self, tc: float) -> int:
+        """The control period before which the run waits (t_k = k Tc)."""
+        return round(self.t_s / tc)
+
+
 def expand(steps: list[Step], run_deg: float) -> ExpandedSequence:
     """Expand a validated sequence for a profile of run ``run_deg`` (targets must lie in it).
     Its size is checked first (:func:`check_size`): nothing is allocated for one too big."""
     check_size(steps, run_deg)
+    check_prompts(steps)
     prims: list[tuple] = []  # (kind, duration, target[, role])
     issues: list[Issue] = []
     _expand_into(steps, run_deg, prims, issues, ())
     if issues:
         raise SequenceError(issues)
     kinds, t0s, t1s, p0s, p1s, roles = [], [], [], [], [], []
+    prompts: list[PromptPoint] = []
     t, phi = 0.0, 0.0
     for prim in prims:
         kind, dur, target = prim[0], prim[1], prim[2]
+        if kind == PROMPT:
+            prompts.append(PromptPoint(t, *target))
+            continue
         if kind == RAMP and abs(target - phi) < 1e-12:
             continue
         roles.append(prim[3] if len(prim) > 3 else ROLE_PLAIN)
@@ -308,7 +391,7 @@ def expand(steps: list[Step], run_deg: float) -> ExpandedSequence:
         if kind[i] == HOLD and kind[i + 1] == HOLD and role[i] == ROLE_STEP:
             next_dir[i] = dir_[i]
     return ExpandedSequence(kind, np.array(t0s), np.array(t1s), p0, p1, dir_, next_dir,
-                            float(run_deg), role)
+                            float(run_deg), role, tuple(prompts))
 
 
 def _expand_into(steps, run_deg, prims, issues, loc) -> None:
@@ -316,6 +399,8 @@ def _expand_into(steps, run_deg, prims, issues, loc) -> None:
         here = (*loc, j)
         if isinstance(s, Hold):
             prims.append((HOLD, s.duration_s, math.nan))
+        elif isinstance(s, Prompt):
+            prims.append((PROMPT, 0.0, (j, s.message, s.timeout_s)))
         elif isinstance(s, Ramp):
             if s.target_deg > run_deg + 1e-9:
                 issues.append(Issue((*here, "target_deg"),
@@ -489,6 +574,8 @@ class _SizeCounter:
     def _step(self, s: Step, here: tuple[str | int, ...]) -> int | None:
         if isinstance(s, Hold):
             return self._hold()
+        if isinstance(s, Prompt):
+            return None  # no segment (and never inside cycles)
         if isinstance(s, Ramp):
             return None if self._beyond(s.target_deg) else self._ramp(s.target_deg)
         if isinstance(s, Stroke):

@@ -33,6 +33,11 @@ class LoopTiming:
     def started(self) -> bool:
         return self._last is not None
 
+    def pause(self) -> None:
+        """The loop stops (an operator prompt): the next tick starts a new period count, so
+        the pause is not an overrun."""
+        self._last = None
+
     def tick(self, t: float) -> None:
         last, self._last = self._last, t
         if last is None:

@@ -136,6 +136,19 @@ class _Patient:
     def renew(self, run_id: int):
         return self._store.renew(run_id)
 
+    def await_operator(self, run_id: int, *, step: int, message: str, timeout_s: float
+                       ) -> None:
+        # the run must not wait unseen: a restarting database is waited for
+        with_database(lambda: self._store.await_operator(
+            run_id, step=step, message=message, timeout_s=timeout_s), "operator prompt",
+            stop=threading.Event())
+
+    def prompt_confirmed(self, run_id: int) -> bool:
+        return self._store.prompt_confirmed(run_id)
+
+    def prompt_unanswered(self, run_id: int) -> bool:
+        return self._store.prompt_unanswered(run_id)
+
     def trace_writer(self, run_id: int, channels: list[str], units: dict[str, str]):
         spool = self._spool_dir / f"run-{run_id}-{os.getpid()}.spool"
         return with_database(lambda: self._store.trace_writer(run_id, channels, units,

@@ -16,7 +16,19 @@ A run goes::
         while ...:                             # one control period:
             sample = rig.sample()              #   its measurement
             rig.command(command)               #   its command
+        rig.hold_safe(setpoint_deg)            # an operator prompt: the safe hold,
+        while waiting: rig.keep_hold()         #   kept while the operator is asked,
+        rig.end_hold()                         #   then the periods go on
     rig.depressurise(setpoint_deg)             # the end of every run
+
+The **safe hold** of an operator prompt has the hydraulic outputs of the safe state (pressure
+reference 0: the relief valve fully open; valve command 0 and the distributor in its float
+centre: both chambers to tank) and the positioner setpoint held, but it is commanded in the
+``RUN`` mode, so the rig stays armed for the run (the safe state latches until the rig is
+armed again). Its watchdog goes on judging the worker: the worker heartbeat (10 Hz) and, in
+real time, the hold command repeated every :data:`HOLD_RESEND_S`. In lockstep the rig
+advances one period per command: it advances one period under the hold command, then stands
+still until the run goes on.
 
 :meth:`Rig.sample` is the current period's measurement: until a command ends the period,
 asking again gives the same sample. **Lockstep** (the rig advances one control period per
@@ -68,6 +80,7 @@ ARM_FAULT_S = 1.0  # arming: a fault the rig reports this long after the request
 RESEND_FIRST_S = 0.002  # lockstep: a sample not here by then is asked for again
 RESEND_MAX_S = 0.01  # and again at least this often (a resend costs one frame)
 OWN_STALL_S = 0.05  # a gap in our own waiting this long is our stall (a GC), not the rig's
+HOLD_RESEND_S = 0.05  # real time: the safe hold's command again this often
 DEPRESSURISE_S = 2.0
 DEPRESSURISED_BAR = 2.0
 
@@ -137,6 +150,7 @@ class _RunState:
     last_sample_at: float = field(default_factory=time.monotonic)
     deadline: float | None = None
     armed_at: float | None = None  # when its arming sample came
+    hold_sent_at: float = 0.0  # real time: when the safe hold's command was last sent
 
 
 class Rig(ABC):
@@ -296,6 +310,63 @@ class Rig(ABC):
         run.last_command = (command, self._counter)
         self._counter = (self._counter + 1) & 0xFF
         run.current = None
+
+    def hold_safe(self, setpoint_deg: float) -> Sample:
+        """An operator prompt: command the safe hold (module doc) now; the rig's sample under
+        it (lockstep: the one answering it; real time: the newest)."""
+        run = self._require_run()
+        if self.pacing == "lockstep":
+            self.sample()  # the period's sample: the hold is this period's command
+        self.command(RigCommand(0.0, 0.0, setpoint_deg, Distributor.FLOAT, Mode.RUN))
+        if self.pacing == "lockstep":
+            return self.sample()
+        self.timing.pause()
+        run.hold_sent_at = time.monotonic()
+        end = run.hold_sent_at + RIG_LOST_S
+        while time.monotonic() < end:
+            s = self._recv_sample(0.01)
+            if s is not None:
+                run.last, run.last_sample_at = s, time.monotonic()
+                return s
+        self._check_status(run.run_id)
+        raise RigLostError(f"rig lost: no sample from the rig for {RIG_LOST_S * 1e3:.0f} ms "
+                           "in the safe hold")
+
+    def keep_hold(self) -> Sample | None:
+        """While the safe hold lasts (call it every few tens of milliseconds): the rig's status
+        is checked (an e-stop, a tripped watchdog, a restart raise RigError); in real time
+        the hold command is sent again (every HOLD_RESEND_S) and the newest sample returned
+        (RigLostError when none came for RIG_LOST_S). Lockstep: nothing is sent, the rig
+        stands still; None."""
+        run = self._require_run()
+        self._check_status(run.run_id)
+        if self.pacing == "lockstep":
+            return None
+        now = time.monotonic()
+        if now - run.hold_sent_at >= HOLD_RESEND_S and run.last_command is not None:
+            cmd = run.last_command[0]
+            self._send(cmd, self._counter, resend=False)
+            run.last_command = (cmd, self._counter)
+            self._counter = (self._counter + 1) & 0xFF
+            run.hold_sent_at = now
+        newest = None
+        while (s := self._recv_sample(0.0)) is not None:
+            newest = s
+        if newest is not None:
+            run.last, run.last_sample_at = newest, now
+        elif now - run.last_sample_at >= RIG_LOST_S:
+            raise RigLostError(f"rig lost: no sample from the rig for "
+                               f"{(now - run.last_sample_at) * 1e3:.0f} ms in the safe hold")
+        return newest
+
+    def end_hold(self) -> None:
+        """The operator confirmed: the control periods go on (real time: on a new clock, the
+        wait not counted as an overrun)."""
+        run = self._require_run()
+        if self.pacing == "realtime":
+            run.current = None
+            run.deadline = None
+            self.timing.pause()
 
     def start_clock(self) -> None:
         """Real time: the first deadline, half a period after the rig's latest sample, so

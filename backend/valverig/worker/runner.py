@@ -10,6 +10,16 @@ answering the last command; realtime: the newest at the absolute deadline), the 
 in blocks of at most 0.1 s, so a slow database never stalls the loop. After the sequence: a
 depressurise phase (pump unloaded, relief vented), then the criteria and the verdict.
 
+Operator prompts (sequence steps ``prompt``, :attr:`ExpandedSequence.prompts`): before the
+period of the prompt's sequence time, the rig goes to its safe hold
+(:meth:`valverig.worker.rig.Rig.hold_safe`), the trace so far is flushed and the run waits
+(status ``waiting_for_operator``) until the operator confirms (the store reports the run
+``running`` again), the operator cancels, the worker stops or the prompt's ``timeout_s``
+passes (the run is aborted). The sequence's clock stands still meanwhile: the trace has no
+rows for the wait, its ``time_s`` goes on from the prompt's instant. After the confirmation a
+pressure-limitation run charges its node again (the pre-charge of the run's start), then the
+periods go on where they stopped.
+
 The loop runs ``prep.n_ctrl`` periods at most: the sequence's and, after a sequence ending
 with a ramp, the settle tail of ``valverig.physics.simulate`` (the last setpoint held until the
 last stroke has arrived, at most 2 s), stopping on the same condition as the offline loop.
@@ -39,6 +49,7 @@ from ..physics.controllers.common import NC, NO, O_DIST, O_I, O_MFEED, O_MREF, O
 from ..physics.kinematics import tau_m
 from ..physics.metrics import MT_MMAX, MT_STABLE, NMT, metrics_from_arrays
 from ..physics.sensors import angle_in_rad, angle_out_deg
+from ..physics.sequence import PromptPoint
 from ..physics.simulate import (
     NL,
     TRACE_CHANNELS,
@@ -74,6 +85,7 @@ _KEEP_COLS = [TRACE_CHANNELS.index(c) for c in _METRIC_CHANNELS]
 _I_T, _I_A, _I_AV = (TRACE_CHANNELS.index(c) for c in ("time_s", "angle_deg",
                                                          "available_torque_nm"))
 CANCEL_POLL_S = 0.05
+PROMPT_POLL_S = 0.05  # the confirmation (and the safe hold's upkeep) polled this often
 MAX_REASON_CHARS = 500
 LOCKSTEP_GC_THRESHOLD = 50_000  # allocations between young-generation collections
 # the largest file one database value holds: SQLite's default SQLITE_MAX_LENGTH (10^9
@@ -86,9 +98,14 @@ LEASE_RENEW_S = 1.0
 
 
 class RunSink(Protocol):
-    """What the runner needs from the run store (``valverig.worker.store.RunStore``)."""
+    """What the runner needs from the run store (``valverig.worker.store.RunStore``); the
+    prompt methods only for a sequence with operator prompts."""
 
     def renew(self, run_id: int) -> Any: ...
+    def await_operator(self, run_id: int, *, step: int, message: str,
+                       timeout_s: float) -> None: ...
+    def prompt_confirmed(self, run_id: int) -> bool: ...
+    def prompt_unanswered(self, run_id: int) -> bool: ...
     def trace_writer(self, run_id: int, channels: list[str], units: dict[str, str]) -> Any: ...
     def finish(self, run_id: int, **kw: Any) -> None: ...
     def store_artifact(self, run_id: int, kind: str, data: bytes, media_type: str) -> None: ...
@@ -186,6 +203,9 @@ class _Run:
     t0_unix: float | None = None
     status: str = "finished"
     reason: str | None = None
+    sink: Any = None
+    # the operator prompts by the control period they come before (sequence order)
+    prompts: dict[int, list[PromptPoint]] = field(default_factory=dict)
 
 
 class RunExecutor:
@@ -267,11 +287,14 @@ class RunExecutor:
         run.avail_model = spec.positioner if device_simulated else None
         run.rated_torque_nm = device_rated_torque_nm
         run.a_ref = float(p["alpha_c"])
+        for pp in prep.seq.prompts:
+            run.prompts.setdefault(min(pp.period(tc), prep.n_seq - 1), []).append(pp)
 
     def _open(self, run: _Run, sink: RunSink, directory: Path | None) -> None:
         """The run's resources, each kept in ``run`` as soon as it exists (so that
         :meth:`_end` closes exactly what was opened): the trace writer, the CAN log, the
         lease watch, the after-run metrics' buffer."""
+        run.sink = sink
         run.writer = sink.trace_writer(run.run_id, list(WORKER_CHANNELS),
                                        {c: TRACE_UNITS[c] for c in WORKER_CHANNELS})
         run.can_log = self._can_log_file(run.run_id, directory, self.log_owner)
@@ -351,6 +374,11 @@ class RunExecutor:
                 for k in range(prep.n_ctrl):
                     if settled(k, prep.n_seq, loop):
                         break  # the settle tail after the sequence is over (as offline)
+                    if k in run.prompts:
+                        if n_block:  # viewers see the run up to the prompt
+                            self._flush(run, n_block)
+                            n_block = 0
+                        self._prompts(run, run.prompts[k], angle_out_deg(a_ref, run_rad))
                     s = rig.sample()
                     if k == 0:
                         run.t0_unix = time.time()  # the sequence's t = 0
@@ -394,6 +422,73 @@ class RunExecutor:
             gc.unfreeze()
             run.n_block, run.samples, run.a_ref = n_block, samples, a_ref
             self.setpoint_deg = a_ref / DEG + half
+
+    def _prompts(self, run: _Run, prompts: list[PromptPoint], setpoint_deg: float) -> None:
+        """Operator prompts before a period (module doc): the safe hold, a wait for each
+        prompt's confirmation in turn, then (pressure limitation) the node charged again.
+        AbortError on a timeout, the operator's cancel, the worker's stop or a lost lease;
+        RigError from the rig meanwhile."""
+        rig, watch = self.rig, run.watch
+        assert watch is not None and run.inter is not None
+        s = rig.hold_safe(setpoint_deg)
+        for pp in prompts:
+            self._check_hold(run, s)
+            self._wait_for_operator(run, pp)
+        rig.end_hold()
+        if run.spec.strategy == "pressure_limitation":
+            self._precharge(run.prep, rig.sample(), watch)
+
+    def _check_hold(self, run: _Run, s: Sample | None) -> None:
+        """The worker's pressure, torque and angle interlocks on a sample of the safe hold."""
+        assert run.inter is not None
+        if s is None:
+            return
+        reason = run.inter.check(cap_bar=s.cap_bar, annulus_bar=s.annulus_bar,
+                                 source_bar=s.source_bar, torque_nm=s.torque_nm,
+                                 angle_deg=s.angle_deg, ramp=False, torque_error_nm=0.0)
+        if reason:
+            raise AbortError(reason)
+
+    def _wait_for_operator(self, run: _Run, pp: PromptPoint) -> None:
+        """One prompt: the run waits (status waiting_for_operator) until the store reports
+        it confirmed. The timeout is judged on this worker's clock from the moment the wait
+        was recorded; a database that does not answer meanwhile delays the confirmation,
+        never the timeout."""
+        watch, sink = run.watch, run.sink
+        assert watch is not None and sink is not None
+        sink.await_operator(run.run_id, step=pp.step, message=pp.message,
+                            timeout_s=pp.timeout_s)
+        log.info("run %s waits for the operator (step %d): %s", run.run_id, pp.step, pp.message)
+        end = time.monotonic() + pp.timeout_s
+        last_warned = -1e9
+        while True:
+            self._interrupted(watch)
+            if watch.lost.is_set():
+                raise AbortError("lease lost: the database no longer lists this worker")
+            self._check_hold(run, self.rig.keep_hold())
+            try:
+                if sink.prompt_confirmed(run.run_id):
+                    break
+                if time.monotonic() >= end:
+                    if sink.prompt_unanswered(run.run_id):
+                        raise AbortError(f"operator prompt not confirmed within "
+                                         f"{pp.timeout_s:g} s (step {pp.step}: "
+                                         f"{pp.message})"[:MAX_REASON_CHARS])
+                    break  # the confirmation came first
+            except AbortError:
+                raise
+            except Exception as err:  # a DB outage: the rig stays in its hold; say it once
+                now = time.monotonic()
+                if now - last_warned > 10.0:
+                    last_warned = now
+                    log.warning("run %s: prompt poll failed (still waiting): %s", run.run_id,
+                                str(err).splitlines()[0])
+                if now >= end:  # no confirmation seen in time: the run ends, the rig safe
+                    raise AbortError(f"operator prompt not confirmed within "
+                                     f"{pp.timeout_s:g} s (the database did not answer: "
+                                     f"{type(err).__name__})") from err
+            self.stop.wait(PROMPT_POLL_S)
+        log.info("run %s: prompt of step %d confirmed", run.run_id, pp.step)
 
     def _guarded(self, run: _Run, what: str, fn: Callable[[], Any], *,
                  aborts: bool = True) -> Any:

@@ -7,6 +7,9 @@ clock (:mod:`valverig.db.leases`), never on the worker's. The life of a worker::
     loop: heartbeat(rig) every second      renews the rig lease
           claim_next(rig) -> ClaimedRun    oldest queued run of the rig -> running, run lease
               renew(run) every second      -> Renewal(ok, cancel_requested)
+              await_operator(run, ...)     -> waiting_for_operator (an operator prompt);
+              prompt_confirmed(run)           the operator's confirmation (-> running);
+              prompt_unanswered(run)          or the timeout (-> running, then aborted)
               trace_writer(run, ...)       the trace, chunk by chunk, from a thread
               store_artifact(run, "can.blf", ...)
               finish(run, status=...)      finished | aborted | cancelled; frees the rig
@@ -19,6 +22,9 @@ Claiming, per backend (both in one writing transaction):
   ``FOR UPDATE SKIP LOCKED`` and updated with the condition ``status = 'queued'``.
 * SQLite: the transaction begins ``IMMEDIATE`` (the one write lock), then the same
   statements (SQLite ignores ``FOR UPDATE``); no other writer can interleave.
+
+A run waiting at an operator prompt (status ``waiting_for_operator``) is held like a running
+one: its worker renews its lease, the reaper aborts it when the lease expires.
 
 A rig with a running run (``current_run_id`` set) gets no second one: :meth:`claim_next`
 answers None until that run is finished, or reaped after its lease expired.
@@ -49,7 +55,7 @@ from sqlalchemy import Engine, and_, case, exists, select
 from sqlalchemy.orm import Session
 
 from valverig.db import artifacts, leases, traces
-from valverig.db.models import TERMINAL_STATUSES, VERDICTS, Rig, Run
+from valverig.db.models import ACTIVE_STATUSES, TERMINAL_STATUSES, VERDICTS, Rig, Run
 from valverig.db.rundata import unit_from_name
 from valverig.db.session import make_sessionmaker
 
@@ -57,6 +63,8 @@ from .reaper import WriteStalls, reap_pass
 from .tracewriter import TraceWriter
 
 DEFAULT_LEASE_S = 10.0
+_NO_PROMPT = {"prompt_message": None, "prompt_step": None, "prompt_since": None,
+              "prompt_timeout_s": None}
 RUN_STOPPED_WITH_WORKER = "worker stopped before the run ended"
 
 
@@ -184,14 +192,15 @@ class RunStore:
                 raise UnknownRigError(f"rig {rig_name!r} is not registered")
             # the run first, then the rig (the lock order of db.leases)
             mine = list(session.scalars(
-                select(Run.id).where(Run.rig_id == rig_id, Run.status == "running",
+                select(Run.id).where(Run.rig_id == rig_id, Run.status.in_(ACTIVE_STATUSES),
                                      Run.lease_owner == self.worker_id).with_for_update()
             ))
             if mine:
                 session.execute(
-                    Run.__table__.update().where(Run.id.in_(mine), Run.status == "running")
+                    Run.__table__.update()
+                    .where(Run.id.in_(mine), Run.status.in_(ACTIVE_STATUSES))
                     .values(status="aborted", abort_reason=RUN_STOPPED_WITH_WORKER,
-                            finished_at=leases.db_now(d), lease_expires_at=None)
+                            finished_at=leases.db_now(d), lease_expires_at=None, **_NO_PROMPT)
                 )
                 session.execute(Rig.__table__.update()
                                 .where(Rig.id == rig_id, Rig.current_run_id.in_(mine))
@@ -221,7 +230,7 @@ class RunStore:
             if rig.status == "maintenance" or rig.current_run_id is not None:
                 return None
             running = session.scalar(select(exists().where(Run.rig_id == rig.id,
-                                                           Run.status == "running")))
+                                                           Run.status.in_(ACTIVE_STATUSES))))
             if running:
                 return None
             run_id = session.scalar(
@@ -256,7 +265,7 @@ class RunStore:
         with self.stalls.write(self._factory) as session:
             cancel = session.execute(
                 Run.__table__.update()
-                .where(Run.id == run_id, Run.status == "running",
+                .where(Run.id == run_id, Run.status.in_(ACTIVE_STATUSES),
                        Run.lease_owner == self.worker_id)
                 .values(lease_expires_at=leases.db_now(d, self.lease_s))
                 .returning(Run.__table__.c.cancel_requested)
@@ -271,7 +280,7 @@ class RunStore:
                               .where(Run.id == run_id)).one_or_none()
         if row is None:
             raise LeaseLostError(f"run {run_id} does not exist")
-        if row.status != "running" or row.lease_owner != self.worker_id:
+        if row.status not in ACTIVE_STATUSES or row.lease_owner != self.worker_id:
             why = f": {row.abort_reason}" if row.abort_reason else ""
             raise LeaseLostError(f"run {run_id} is {row.status}{why} (lease owner "
                                  f"{row.lease_owner!r}); worker {self.worker_id!r} no longer "
@@ -314,13 +323,13 @@ class RunStore:
         with self.stalls.write(self._factory) as session:
             done = session.execute(
                 Run.__table__.update()
-                .where(Run.id == run_id, Run.status == "running",
+                .where(Run.id == run_id, Run.status.in_(ACTIVE_STATUSES),
                        Run.lease_owner == self.worker_id)
                 .values(status=status, finished_at=leases.db_now(d), lease_expires_at=None,
                         metrics=_finite_json(metrics),
                         criteria_results=_finite_json(list(criteria_results or [])),
                         verdict=verdict, abort_reason=abort_reason,
-                        loop_timing=_finite_json(loop_stats))
+                        loop_timing=_finite_json(loop_stats), **_NO_PROMPT)
             ).rowcount
             if not done:
                 self._require_lease(session, run_id)
@@ -333,6 +342,52 @@ class RunStore:
                                           else_="offline")),
                                     else_=Rig.status))
             )
+
+    # -- operator prompts (issue 17) ------------------------------------------------------
+
+    def await_operator(self, run_id: int, *, step: int, message: str, timeout_s: float
+                       ) -> None:
+        """The run waits at the prompt of top-level ``step``: status waiting_for_operator,
+        the prompt and since when (database clock) stored. LeaseLostError when this worker
+        no longer holds the run."""
+        d = self._dialect
+        with self.stalls.write(self._factory) as session:
+            done = session.execute(
+                Run.__table__.update()
+                .where(Run.id == run_id, Run.status == "running",
+                       Run.lease_owner == self.worker_id)
+                .values(status="waiting_for_operator", prompt_message=message,
+                        prompt_step=step, prompt_since=leases.db_now(d),
+                        prompt_timeout_s=float(timeout_s))
+            ).rowcount
+            if not done:
+                self._require_lease(session, run_id)
+
+    def prompt_confirmed(self, run_id: int) -> bool:
+        """Whether the operator confirmed the prompt the run waits at (``POST
+        /runs/{id}/confirm`` set it running again). LeaseLostError when the run is no
+        longer this worker's."""
+        with self._factory() as session:
+            row = session.execute(select(Run.status, Run.lease_owner)
+                                  .where(Run.id == run_id)).one_or_none()
+            if row is None or row.status not in ACTIVE_STATUSES or \
+                    row.lease_owner != self.worker_id:
+                self._require_lease(session, run_id)
+            return row.status == "running"
+
+    def prompt_unanswered(self, run_id: int) -> bool:
+        """The prompt's time is up: the run leaves ``waiting_for_operator`` (the worker then
+        aborts it). False when the operator's confirmation came first (the run goes on)."""
+        with self.stalls.write(self._factory) as session:
+            done = session.execute(
+                Run.__table__.update()
+                .where(Run.id == run_id, Run.status == "waiting_for_operator",
+                       Run.lease_owner == self.worker_id)
+                .values(status="running", **_NO_PROMPT)
+            ).rowcount
+            if not done:
+                self._require_lease(session, run_id)
+            return bool(done)
 
     def store_artifact(self, run_id: int, kind: str, data: bytes, media_type: str) -> None:
         """Store (or replace) a file of the run, e.g. kind ``can.blf``; allowed after

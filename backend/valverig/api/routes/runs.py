@@ -1,4 +1,4 @@
-"""/runs: the archive, one run, cancellation."""
+"""/runs: the archive, one run, cancellation, the operator's confirmation of a prompt."""
 
 from __future__ import annotations
 
@@ -9,10 +9,11 @@ from typing import Annotated, get_args
 from fastapi import APIRouter, Depends, Query
 from pydantic import AfterValidator, BeforeValidator
 
+from valverig.api.audit_trail import AuditDep
 from valverig.api.deps import IdPath, OffsetQuery, SessionDep
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.common import MAX_ID, Page
-from valverig.api.schemas.runs import RunPublic, RunStatus, RunSummary, Verdict
+from valverig.api.schemas.runs import PromptConfirm, RunPublic, RunStatus, RunSummary, Verdict
 from valverig.api.security import require
 from valverig.db import runs as svc
 from valverig.db.errors import InvalidError
@@ -27,8 +28,16 @@ _FIELDS = ("id", "job_id", "profile_id", "device_id", "status", "verdict", "stra
            "abort_reason", "loop_timing")
 
 
+def _prompt(row: Run) -> dict | None:
+    if row.status != "waiting_for_operator" or row.prompt_message is None:
+        return None
+    return {"message": row.prompt_message, "step": row.prompt_step, "since": row.prompt_since,
+            "timeout_s": row.prompt_timeout_s}
+
+
 def _summary_dict(row: Run) -> dict:
-    return {**{k: getattr(row, k) for k in _FIELDS}, "rig": row.rig.name}
+    return {**{k: getattr(row, k) for k in _FIELDS}, "rig": row.rig.name,
+            "prompt": _prompt(row)}
 
 
 def run_summary(row: Run) -> RunSummary:
@@ -97,8 +106,9 @@ def _split(values: list[str] | None, name: str, allowed: object) -> list[str] | 
 
 
 def archive_filter(
-    status: Annotated[list[str] | None, Query(description="queued, running, finished, "
-                      "aborted, cancelled; repeatable or comma-separated")] = None,
+    status: Annotated[list[str] | None, Query(description="queued, running, "
+                      "waiting_for_operator, finished, aborted, cancelled; repeatable or "
+                      "comma-separated")] = None,
     verdict: Annotated[list[str] | None, Query(description="pass, marginal, fail; repeatable "
                        "or comma-separated")] = None,
     device: Annotated[int | None, Query(ge=1, le=MAX_ID, description="device id")] = None,
@@ -166,3 +176,18 @@ def cancel_run(run_id: IdPath, session: SessionDep) -> RunPublic:
     """A queued run becomes cancelled; a running one gets ``cancel_requested`` (its worker
     stops it safely); 409 for a run that has ended."""
     return run_public(svc.cancel(session, run_id))
+
+
+@router.post("/{run_id}/confirm", response_model=RunPublic, dependencies=[require("technician")])
+def confirm_run(run_id: IdPath, session: SessionDep, audit: AuditDep,
+                body: PromptConfirm | None = None) -> RunPublic:
+    """The operator confirms the prompt the run waits at (status ``waiting_for_operator``):
+    the run is ``running`` again and its worker goes on with the sequence. 409 naming the
+    reason when the run is not waiting for the operator, or (``step`` given) waits at the
+    prompt of another step. Audited with the prompt confirmed."""
+    step = body.step if body is not None else None
+    before = svc.get(session, run_id, with_snapshot=False)
+    prompt = {"step": before.prompt_step, "message": before.prompt_message}
+    row = svc.confirm_prompt(session, run_id, step=step)
+    audit.target("runs", run_id, **prompt)
+    return run_public(row)

@@ -8,7 +8,8 @@ from pydantic import Field, model_validator
 
 from .common import PublicModel, StrictModel, UtcDatetime
 
-RunStatus = Literal["queued", "running", "finished", "aborted", "cancelled"]
+RunStatus = Literal["queued", "running", "waiting_for_operator", "finished", "aborted",
+                    "cancelled"]
 Verdict = Literal["pass", "marginal", "fail"]
 
 
@@ -29,6 +30,23 @@ class RunCreate(StrictModel):
             raise ValueError("override_reason is required with override_sizing or "
                              "override_stability")
         return self
+
+
+class PromptConfirm(StrictModel):
+    step: int | None = Field(
+        None, ge=0, le=1000, description="the top-level step index of the prompt confirmed "
+        "(`prompt.step` of the run): 409 when the run waits at another prompt, so a second "
+        "click never confirms the next prompt unread")
+
+
+class PromptOut(PublicModel):
+    """The operator prompt a run waits at (status ``waiting_for_operator``)."""
+
+    message: str
+    step: int = Field(description="top-level index of the prompt step in the sequence")
+    since: UtcDatetime = Field(description="when the run began to wait")
+    timeout_s: float = Field(description="the run is aborted when no confirmation came "
+                             "within this time after `since`")
 
 
 class CriterionResultOut(PublicModel):
@@ -59,6 +77,10 @@ class RunSummary(PublicModel):
     criteria_results: list[CriterionResultOut] | None
     abort_reason: str | None
     loop_timing: dict[str, Any] | None
+    prompt: PromptOut | None = Field(
+        None, description="the operator prompt the run waits at (status "
+                          "`waiting_for_operator`; `POST /runs/{id}/confirm` answers it); null "
+                          "otherwise")
 
 
 class RunPublic(RunSummary):
