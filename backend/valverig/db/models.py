@@ -270,7 +270,7 @@ class Run(Base):
         ForeignKey("devices.id", ondelete="RESTRICT"), index=True
     )
     rig_id: Mapped[int] = mapped_column(ForeignKey("rigs.id", ondelete="RESTRICT"))
-    status: Mapped[str] = mapped_column(String(16), default="queued")
+    status: Mapped[str] = mapped_column(String(32), default="queued")  # 32: migration 0013
     verdict: Mapped[str | None] = mapped_column(String(16), nullable=True, index=True)
     strategy: Mapped[str] = mapped_column(String(32))
     cancel_requested: Mapped[bool] = mapped_column(

@@ -10,11 +10,13 @@ A sequence step ``prompt`` (issue 17) stops a run, the rig in its safe hold, unt
 operator confirms: the run's status is then ``waiting_for_operator`` (a new value of
 ``ck_runs_status``), and ``runs.prompt_message``, ``prompt_step``, ``prompt_since`` and
 ``prompt_timeout_s`` say which prompt it waits at (NULL otherwise; the confirmation itself is
-in the audit trail).
+in the audit trail). ``runs.status`` grows from 16 to 32 characters (the new value has 20).
 
-The check constraint is replaced: on PostgreSQL with DROP/ADD CONSTRAINT; SQLite cannot alter
-a constraint, so there the table is copied (batch mode) with the generated column of 0009
-declared again, as SQLite does not reflect its expression.
+PostgreSQL: DROP/ADD CONSTRAINT, and ALTER COLUMN TYPE (a longer varchar rewrites nothing).
+SQLite cannot alter a constraint or a column type: the table's CREATE statement in
+``sqlite_master`` is edited instead (``PRAGMA writable_schema``, the way SQLite documents for
+changes that leave the stored rows valid): batch mode would copy the table with its
+generated column (0009), which SQLite does not reflect, and rebuild every index.
 """
 
 from __future__ import annotations
@@ -36,25 +38,31 @@ COLUMNS = (("prompt_message", sa.Text()), ("prompt_step", sa.Integer()),
            ("prompt_since", sa.DateTime(timezone=True)), ("prompt_timeout_s", sa.Float()))
 
 
-def _status_check(check: str) -> None:
+def _status_column(check: str, length: int) -> None:
+    """``runs.status``: its check ``check`` and its type VARCHAR(``length``)."""
+    old_length = 16 if length == 32 else 32
     if op.get_bind().dialect.name == "postgresql":
         op.drop_constraint(op.f("ck_runs_status"), "runs", type_="check")
+        op.alter_column("runs", "status", type_=sa.String(length),
+                        existing_type=sa.String(old_length), existing_nullable=False)
         op.create_check_constraint(op.f("ck_runs_status"), "runs", check)
         return
-    # SQLite: the CREATE TABLE statement holds the constraint; rewriting that statement in
-    # sqlite_schema (the documented way to change a constraint without a table copy, which
-    # would also have to rebuild the generated column and every index) changes nothing else
     bind = op.get_bind()
     sql = bind.exec_driver_sql(
         "SELECT sql FROM sqlite_master WHERE type = 'table' AND name = 'runs'").scalar_one()
     old = NEW if check == OLD else OLD
-    if old not in sql:
-        raise RuntimeError(f"runs: the status check {old!r} is not in its table's definition")
+    edits = ((f"\tstatus VARCHAR({old_length}) NOT NULL,", f"\tstatus VARCHAR({length}) NOT NULL,"),
+             (old, check))
+    for before, _ in edits:
+        if sql.count(before) != 1:
+            raise RuntimeError(f"runs: {before.strip()!r} is not once in its table's definition")
+    for before, after in edits:
+        sql = sql.replace(before, after)
     version = bind.exec_driver_sql("PRAGMA schema_version").scalar_one()
     bind.exec_driver_sql("PRAGMA writable_schema = ON")
     try:
         bind.exec_driver_sql("UPDATE sqlite_master SET sql = ? WHERE type = 'table' AND "
-                             "name = 'runs'", (sql.replace(old, check),))
+                             "name = 'runs'", (sql,))
         bind.exec_driver_sql(f"PRAGMA schema_version = {int(version) + 1}")
     finally:
         bind.exec_driver_sql("PRAGMA writable_schema = OFF")
@@ -63,14 +71,14 @@ def _status_check(check: str) -> None:
 def upgrade() -> None:
     for name, type_ in COLUMNS:
         op.add_column("runs", sa.Column(name, type_, nullable=True))
-    _status_check(NEW)
+    _status_column(NEW, 32)
 
 
 def downgrade() -> None:
     # a run waiting at a prompt when the schema goes back cannot be held: it is aborted
     op.execute("UPDATE runs SET status = 'aborted', abort_reason = 'schema downgraded while "
                "the run waited for the operator' WHERE status = 'waiting_for_operator'")
-    _status_check(OLD)
+    _status_column(OLD, 16)
     for name, _ in reversed(COLUMNS):
         if op.get_bind().dialect.name == "sqlite":
             op.execute(f"ALTER TABLE runs DROP COLUMN {name}")
