@@ -16,6 +16,7 @@ export const STEP_FIELDS = {
   step: ["type", "target_deg", "settle_s", "reversal_s"],
   step_series: ["type", "positions_deg", "step_sizes_pct", "directions", "settle_s", "approach_speed_deg_s", "reversal_s"],
   ramp_loop: ["type", "from_deg", "to_deg", "speed_deg_s", "hold_s"],
+  prompt: ["type", "message", "timeout_s"],
 };
 
 export function editDistance(a, b) {

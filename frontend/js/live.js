@@ -3,7 +3,7 @@
 // playback queue (the trace arrives in chunks of about 0.1 s; releasing each over two frames
 // keeps the picture moving smoothly at the cost of one frame of extra delay).
 import { api } from "./api.js";
-import { h, put, clear, badge, fmtDuration } from "./dom.js";
+import { h, put, clear, badge, fmtDuration, fmtTime } from "./dom.js";
 import { timePlot, xyPlot, plotFigure, describeSeries, LiveBuffer, COLOURS } from "./plots.js";
 import { can, banner, confirmDialog } from "./ui.js";
 import { stepDurations, stepLabel } from "./sequence.js";
@@ -26,6 +26,7 @@ export function liveRun(container, run, { onEnd, onStatus, height = 220 } = {}) 
   const stepEls = steps.map((s) => h("span", {}, stepLabel(s)));
   const cancelBtn = can("technician") ? h("button", { class: "danger", id: "cancel-run", onclick: cancel }, "Cancel run") : null;
   const endEl = h("div", { id: "live-end", role: "status" });
+  const promptEl = h("div", { id: "prompt-slot" });
   const plotsEl = h("div", { class: "plots" });
   const waiting = h("p", { class: "muted", id: "live-waiting" }, run.status === "queued" ? "Queued: waiting for the rig…" : "Waiting for data…");
   put(clear(container),
@@ -33,7 +34,7 @@ export function liveRun(container, run, { onEnd, onStatus, height = 220 } = {}) 
       h("div", { class: "actions" }, h("strong", {}, `Run ${run.id}`), statusEl,
         h("span", {}, "elapsed ", elapsedEl), h("span", {}, "remaining ", remainingEl), cancelBtn),
       h("div", { class: "progress", id: "live-progress", role: "progressbar", "aria-label": "progress of the run", "aria-valuemin": "0", "aria-valuemax": "100", "aria-valuenow": "0" }, bar),
-      h("div", { class: "steps", id: "live-steps" }, stepEls), endEl),
+      h("div", { class: "steps", id: "live-steps" }, stepEls), endEl), promptEl,
     waiting, plotsEl);
 
   let buffer = null; let plots = []; let names = []; const captions = []; let captionAt = 0;
@@ -47,6 +48,34 @@ export function liveRun(container, run, { onEnd, onStatus, height = 220 } = {}) 
         h("p", {}, "The run ends as cancelled: it keeps what was measured so far, but is not judged.")] });
     if (!sure || ended) { if (!ended) cancelBtn.disabled = false; return; }
     try { await api(`/runs/${run.id}/cancel`, { method: "POST", body: {} }); banner("Cancel requested: the rig goes to its safe state.", "info"); } catch (err) { banner(err.message); cancelBtn.disabled = false; }
+  }
+
+  // the operator prompt the run waits at (status waiting_for_operator): its message and, for
+  // a technician, the Confirm button (POST /runs/{id}/confirm with the step, so that a second
+  // click never confirms the next prompt unread); focus goes to it when it appears
+  let shownPrompt = null;
+  function showPrompt(s) {
+    const p = s.status === "waiting_for_operator" && !TERMINAL.has(s.status) ? s.prompt : null;
+    const key = p ? `${p.step}|${p.since}` : null;
+    if (key === shownPrompt) return;
+    shownPrompt = key;
+    clear(promptEl);
+    if (!p) return;
+    const deadline = p.since ? new Date(new Date(p.since).getTime() + 1000 * p.timeout_s) : null;
+    const btn = can("technician") ? h("button", { type: "button", id: "prompt-confirm" }, "Confirm") : null;
+    if (btn) {
+      btn.addEventListener("click", async () => {
+        btn.disabled = true;
+        try { await api(`/runs/${run.id}/confirm`, { method: "POST", body: { step: p.step } }); banner("Confirmed: the run goes on.", "info"); } catch (err) { banner(err.message); btn.disabled = false; }
+      });
+    }
+    promptEl.append(h("div", { class: "card prompt", id: "prompt", role: "alertdialog", "aria-labelledby": "prompt-title", "aria-describedby": "prompt-message" },
+      h("h2", { id: "prompt-title" }, `The run waits for the operator (step ${p.step + 1})`),
+      h("p", { id: "prompt-message", class: "prompt-message" }, p.message),
+      h("p", { class: "muted" }, "The rig is in its safe hold: relief valve open, both chambers to tank, the positioner holding its position.",
+        deadline ? ` Without a confirmation by ${fmtTime(deadline.toISOString())} the run is aborted.` : ""),
+      h("div", { class: "actions" }, btn || h("span", { class: "muted", id: "prompt-who" }, "A technician confirms this prompt."), cancelBtn ? h("span", { class: "muted" }, "Cancel run stops it instead.") : null)));
+    if (btn) btn.focus();
   }
 
   function setupPlots(channels, units) {
@@ -119,6 +148,7 @@ export function liveRun(container, run, { onEnd, onStatus, height = 220 } = {}) 
     const s = JSON.parse(e.data);
     if (onStatus) onStatus(s);
     clear(statusEl).append(badge(s.cancel_requested && !TERMINAL.has(s.status) ? "cancelling" : s.status, s.status));
+    showPrompt(s);
     if (s.status === "running" && waiting.isConnected) waiting.textContent = "Running: waiting for data…";
     if (TERMINAL.has(s.status)) {
       ended = true; es.close();

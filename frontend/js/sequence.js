@@ -6,6 +6,7 @@ export function stepLabel(s) {
     case "ramp": return `ramp to ${s.target_deg}°`;
     case "stroke": return "stroke (open, close)";
     case "cycles": return `${s.count} cycles`;
+    case "prompt": return "operator prompt";
     default: return s.type || "step";
   }
 }
@@ -19,6 +20,7 @@ export function stepDurations(steps, runDeg, total) {
       case "ramp": { const d = Math.abs((s.target_deg ?? angle) - angle) / (s.speed_deg_s || speed); angle = s.target_deg ?? angle; return d; }
       case "stroke": return (s.start_hold_s ?? 1) + (s.open_hold_s ?? 2) + (2 * runDeg) / speed;
       case "cycles": return (s.count || 1) * ((2 * runDeg) / speed + 2 * (s.dwell_s || 0));
+      case "prompt": return 0; // takes no sequence time: the run waits, the clock stands
       default: return 1;
     }
   });

@@ -16,7 +16,7 @@ from zoneinfo import ZoneInfo
 import pytest
 
 from helpers.api_builders import device_body, profile_body
-from valverig.db.models import Rig, Run
+from valverig.db.models import RUN_STATUSES, Rig, Run
 from valverig.db.session import transaction
 
 STATS = "/api/v1/stats/runs"
@@ -134,7 +134,7 @@ def _expected(client, runs: list[dict], group_by: str | None, bucket: str | None
         cells[key].append(r)
     out = {}
     for key, rs in cells.items():
-        st = {s: sum(r["status"] == s for r in rs) for s in STATUSES}
+        st = {s: sum(r["status"] == s for r in rs) for s in RUN_STATUSES}
         fin = [r for r in rs if r["status"] == "finished"]
         vd = {v: sum(r["verdict"] == v for r in fin) for v in VERDICTS}
         rms = [r["metrics"]["torque_rms_error_pct"] for r in fin

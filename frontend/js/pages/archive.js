@@ -26,7 +26,7 @@ export async function archivePage(ctx) {
   const zone = timeZone();
   const form = h("form", { class: "filters card", id: "archive-filters", "aria-label": "Filter the archive" },
     field("Verdict", select("verdict", [["", "any"], ["pass", "pass"], ["marginal", "marginal"], ["fail", "fail"]], params.verdict)),
-    field("Status", select("status", [["", "any"], ...["queued", "running", "finished", "aborted", "cancelled"].map((s) => [s, s])], params.status)),
+    field("Status", select("status", [["", "any"], ...["queued", "running", "waiting_for_operator", "finished", "aborted", "cancelled"].map((s) => [s, s])], params.status)),
     field("Device", select("device", [["", "any"], ...devices.map((d) => [d.id, d.serial])], params.device)),
     field("Profile", select("profile", [["", "any"], ...profiles.map((p) => [p.id, `${p.name} v${p.version}`])], params.profile)),
     field("Job", select("job", [["", "any"], ...jobs.map((j) => [j.id, j.name])], params.job)),

@@ -116,7 +116,7 @@ export async function jobFormPage(ctx) {
     field("Device", select("device_id", devices.map((d) => [d.id, `${d.serial} (${d.model})`]), job?.device_id)),
     field("Strategy", select("strategy", STRATEGIES, job?.strategy ?? "pressure_limitation")),
     field("Description", textarea("description", job?.description, { style: "min-height:50px" })),
-    field("Sequence (JSON list of steps)", textarea("sequence", JSON.stringify(job?.sequence ?? DEFAULT_SEQUENCE, null, 2)), "hold {duration_s}, ramp {target_deg, speed_deg_s}, stroke {speed_deg_s?, start_hold_s?, open_hold_s?}, cycles {count, dwell_s, steps?}, step {target_deg, settle_s}, step_series {positions_deg, step_sizes_pct, directions, settle_s}, ramp_loop {from_deg, to_deg, speed_deg_s}"),
+    field("Sequence (JSON list of steps)", textarea("sequence", JSON.stringify(job?.sequence ?? DEFAULT_SEQUENCE, null, 2)), "hold {duration_s}, ramp {target_deg, speed_deg_s}, stroke {speed_deg_s?, start_hold_s?, open_hold_s?}, cycles {count, dwell_s, steps?}, step {target_deg, settle_s}, step_series {positions_deg, step_sizes_pct, directions, settle_s}, ramp_loop {from_deg, to_deg, speed_deg_s}, prompt {message, timeout_s?} (waits for the operator's confirmation, the rig in its safe hold)"),
     h("div", { class: "wide", id: "sequence-tools" }),
     field("Safety factor (sizing)", input("safety_factor", job?.safety_factor ?? 1.25, { type: "number", step: "0.05", min: "1", max: "5" }), "each of the six torque points × this ≤ the device's rated torque"),
     field("Criteria (JSON)", textarea("criteria", JSON.stringify(job?.criteria ?? DEFAULT_CRITERIA, null, 2)), "torque_rms_error_pct, torque_peak_error_pct, stroke_time_s, final_position_error_deg, overshoot_deg, peak_pressure_bar; metrics: {name: {min?, max?, nominal?, tolerance?, marginal?}}"),
@@ -157,7 +157,7 @@ function jsonLocate(form, field, rest, d) {
   return line ? `line ${line}${at ? `, ${at}` : ""}` : at;
 }
 
-const STEP_TYPES = new Set(["hold", "ramp", "stroke", "cycles", "step", "step_series", "ramp_loop"]);
+const STEP_TYPES = new Set(["hold", "ramp", "stroke", "cycles", "step", "step_series", "ramp_loop", "prompt"]);
 
 // the 1-based line of the JSON text where the value at path (keys and indices) starts, or of
 // the innermost part of the path that exists (a missing key: its object)

@@ -12,6 +12,7 @@ from .common import PublicModel, UtcDatetime
 class StatusCounts(PublicModel):
     queued: int
     running: int
+    waiting_for_operator: int = Field(description="stopped at an operator prompt")
     finished: int
     aborted: int
     cancelled: int
