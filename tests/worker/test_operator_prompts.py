@@ -10,13 +10,22 @@ from contextlib import contextmanager
 
 import numpy as np
 import pytest
+from sqlalchemy import select
 
 from helpers.waiting import wait_for
 from valverig.bus.codec import Mode
+from valverig.db import runs as runs_svc
 from valverig.db import traces
+from valverig.db.errors import ConflictError
+from valverig.db.leases import WORKER_LOST
+from valverig.db.models import Job, Run
+from valverig.db.session import transaction
 from valverig.physics import RunSpec, parse_sequence, simulate
 from valverig.physics.state import U_DIST, U_I, U_PREF
+from valverig.services import run_queue
 from valverig.worker.process import Worker, WorkerOptions
+from valverig.worker.reaper import reap_expired
+from valverig.worker.store import RUN_STOPPED_WITH_WORKER, LeaseLostError, RunStore
 
 RUNS = "/api/v1/runs"
 MESSAGE = "Check the flange bolts, then confirm"
@@ -45,9 +54,9 @@ def _queue(client, sequence: list[dict], strategy: str | None = None) -> int:
 
 
 @contextmanager
-def _serving(db) -> Iterator[Worker]:
-    """A lockstep worker serving one run in a thread of its own."""
-    w = Worker(WorkerOptions(rig="sim-1", database_url=db.url, pacing="lockstep", max_runs=1))
+def _serving(db, pacing: str = "lockstep") -> Iterator[Worker]:
+    """A worker serving one run in a thread of its own."""
+    w = Worker(WorkerOptions(rig="sim-1", database_url=db.url, pacing=pacing, max_runs=1))
     w.open()
     t = threading.Thread(target=w.serve_forever, name="prompt-worker", daemon=True)
     t.start()
@@ -144,3 +153,94 @@ def test_a_run_cancelled_while_it_waits_ends_cancelled(client, technician_client
         assert w.node.mode != Mode.RUN
     assert run["status"] == "cancelled", run["abort_reason"]
     assert run["abort_reason"] == "cancelled by the operator" and run["prompt"] is None
+
+
+@pytest.mark.parametrize("db_kind", ["sqlite"], indirect=True)
+def test_in_real_time_the_hold_is_kept_and_the_run_goes_on_after_the_confirmation(
+        client, db):
+    """Real time: the rig runs on its own clock; the worker repeats the safe hold's command
+    while it waits, so the node's watchdog never trips, and the loop resumes on a new clock
+    (the wait is no overrun in the loop statistics)."""
+    run_id = _queue(client, [{"type": "hold", "duration_s": 0.5},
+                             {"type": "prompt", "message": MESSAGE},
+                             {"type": "hold", "duration_s": 1.0}])
+    with _serving(db, pacing="realtime") as w:
+        _waiting(client, run_id)
+        node = w.node
+        periods = node.periods
+        time.sleep(1.0)
+        assert node.periods > periods  # the rig's own clock goes on, in the safe hold
+        assert node._u[U_PREF] == 0.0 and node._u[U_DIST] == 0.0
+        assert node.mode == Mode.RUN and not node.watchdog_tripped
+        assert client.post(f"{RUNS}/{run_id}/confirm").status_code == 200
+        run = _ended(client, run_id)
+    assert run["status"] == "finished", run["abort_reason"]
+    lt = run["loop_timing"]
+    assert lt["max_ms"] < 900.0, lt  # the second's wait is not one long period
+    with db.sessionmaker() as s:
+        tr = traces.read_trace(s, run_id=run_id)
+    assert tr["time_s"][-1] == pytest.approx(1.5, abs=0.01)
+
+
+# -- the store's side, without a rig ----------------------------------------------------------
+
+def _claimed(db, store: RunStore) -> int:
+    with transaction(db.sessionmaker) as s:
+        job = s.scalars(select(Job)).first()
+        run_id = run_queue.queue(s, job_id=job.id, rig_name=None, control_rate_hz=500.0).id
+    store.register_rig("sim-1")
+    assert store.claim_next("sim-1").run_id == run_id
+    return run_id
+
+
+def _row(db, run_id: int) -> Run:
+    with db.sessionmaker() as s:
+        return s.get(Run, run_id)
+
+
+def test_a_waiting_run_is_held_like_a_running_one_and_reaped_when_its_worker_dies(db):
+    store = RunStore(db.engine, worker_id="w1", lease_s=1.0)
+    run_id = _claimed(db, store)
+    store.await_operator(run_id, step=3, message=MESSAGE, timeout_s=60.0)
+    row = _row(db, run_id)
+    assert (row.status, row.prompt_step, row.prompt_message) == (
+        "waiting_for_operator", 3, MESSAGE)
+    assert row.prompt_since is not None and row.prompt_timeout_s == 60.0
+    assert store.renew(run_id).ok and store.prompt_confirmed(run_id) is False
+    # a second claim on the rig finds it busy
+    assert store.claim_next("sim-1") is None
+    # the worker goes silent: its waiting run is reaped as a running one would be
+    time.sleep(1.2)
+    assert reap_expired(db.engine) == [run_id]
+    row = _row(db, run_id)
+    assert (row.status, row.abort_reason) == ("aborted", WORKER_LOST)
+    assert row.prompt_message is None and row.prompt_step is None
+    with pytest.raises(LeaseLostError, match="aborted: worker lost"):
+        store.prompt_confirmed(run_id)
+
+
+def test_the_timeout_and_a_late_confirmation_cannot_both_win(db):
+    store = RunStore(db.engine, worker_id="w1", lease_s=10.0)
+    run_id = _claimed(db, store)
+    store.await_operator(run_id, step=1, message=MESSAGE, timeout_s=1.0)
+    with transaction(db.sessionmaker) as s:  # the operator first
+        runs_svc.confirm_prompt(s, run_id, step=1)
+    assert store.prompt_confirmed(run_id) is True
+    assert store.prompt_unanswered(run_id) is False  # the run goes on
+    store.await_operator(run_id, step=3, message=MESSAGE, timeout_s=1.0)
+    assert store.prompt_unanswered(run_id) is True  # the worker first: it aborts the run
+    with transaction(db.sessionmaker) as s, pytest.raises(ConflictError, match="is running"):
+        runs_svc.confirm_prompt(s, run_id, step=3)
+    store.finish(run_id, status="aborted", metrics=None, criteria_results=[], verdict=None,
+                 abort_reason="operator prompt not confirmed within 1 s", loop_stats=None)
+    assert _row(db, run_id).status == "aborted"
+
+
+def test_a_worker_stopped_while_its_run_waits_aborts_it_and_releases_the_rig(db):
+    store = RunStore(db.engine, worker_id="w1")
+    run_id = _claimed(db, store)
+    store.await_operator(run_id, step=1, message=MESSAGE, timeout_s=60.0)
+    store.release_rig("sim-1")
+    row = _row(db, run_id)
+    assert (row.status, row.abort_reason) == ("aborted", RUN_STOPPED_WITH_WORKER)
+    assert row.prompt_message is None
