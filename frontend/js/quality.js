@@ -44,6 +44,8 @@ export function sequencePreview() {
         const f = plotFigure("Setpoint against time", "preview-plot", { level: "h2", caption: `The setpoint of the expanded sequence: ${p.n_segments} segments over ${fmtDuration(p.duration_s)}.` });
         const plotEl = f.el;
         show(h("div", {}, h("strong", { id: "preview-duration" }, `expanded: ${p.n_segments} segments, ${fmtDuration(p.duration_s)} (${fmtNum(p.duration_s, 6)} s)`),
+          (p.prompts || []).length ? h("p", { id: "preview-prompts" }, `${p.prompts.length} operator prompt${p.prompts.length > 1 ? "s" : ""} (the run waits for a confirmation; no sequence time): `,
+            p.prompts.map((q) => `at ${fmtNum(q.t_s)} s “${q.message}” (timeout ${fmtDuration(q.timeout_s)})`).join("; ")) : null,
           f.fig,
           h("details", {}, h("summary", {}, "segments"), table(["kind", "role", "from [s]", "to [s]", "from [deg]", "to [deg]"],
             p.segments.slice(0, 200).map((s) => h("tr", {}, h("td", {}, s.kind), h("td", {}, s.role), h("td", { class: "num" }, fmtNum(s.t0_s)), h("td", { class: "num" }, fmtNum(s.t1_s)),

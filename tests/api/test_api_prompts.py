@@ -165,3 +165,16 @@ def test_the_status_stream_carries_the_prompt(client, db):
             prompt_timeout_s=None))
     with db.sessionmaker() as s:
         assert rundata.run_state(s, run_id).to_json()["prompt"] is None
+
+
+def test_the_preview_lists_the_prompts_at_their_sequence_time(client):
+    ids = demo_ids(client)
+    r = client.post(f"{J}/sequence-preview", json={
+        "profile_id": ids["profile:paper-nominal"],
+        "sequence": [_prompt("first"), STROKE, _prompt("second", timeout_s=30), STROKE]})
+    assert r.status_code == 200, r.text
+    p = r.json()
+    stroke_s = p["duration_s"] / 2
+    assert p["prompts"] == [
+        {"t_s": 0.0, "step": 0, "message": "first", "timeout_s": 600.0},
+        {"t_s": pytest.approx(stroke_s), "step": 2, "message": "second", "timeout_s": 30.0}]

@@ -143,7 +143,8 @@ def set_retired(session: Session, job_id: int, retired: bool) -> Job:
 
 
 def preview(session: Session, *, profile_id: int, sequence: list[Step]) -> dict[str, Any]:
-    """The expanded sequence for a profile's run: duration and (the first 2000) segments. A
+    """The expanded sequence for a profile's run: duration, (the first 2000) segments and the
+    operator prompts (each at its sequence time; they take none). A
     sequence beyond the size limits is refused before anything is expanded."""
     profile = _referenced(session, Profile, profile_id, "profile_id", "profile")
     try:
@@ -151,4 +152,6 @@ def preview(session: Session, *, profile_id: int, sequence: list[Step]) -> dict[
     except SequenceError as err:
         raise invalid(err, "sequence") from err
     return {"duration_s": seq.duration_s, "n_segments": seq.n,
-            "segments": seq.summary(limit=2000)}
+            "segments": seq.summary(limit=2000),
+            "prompts": [{"t_s": pp.t_s, "step": pp.step, "message": pp.message,
+                         "timeout_s": pp.timeout_s} for pp in seq.prompts]}

@@ -91,10 +91,20 @@ class SegmentOut(PublicModel):
     role: Literal["plain", "step", "loop"]
 
 
+class PromptPointOut(PublicModel):
+    t_s: float = Field(description="the sequence time the run waits at (a prompt takes none)")
+    step: int = Field(description="top-level index of the prompt step")
+    message: str
+    timeout_s: float
+
+
 class SequencePreview(PublicModel):
     duration_s: float
     n_segments: int
     segments: list[SegmentOut] = Field(description="at most the first 2000 segments")
+    prompts: list[PromptPointOut] = Field(
+        default_factory=list, description="the operator prompts, in order: the run waits at "
+        "each for a confirmation (zero sequence time)")
 
 
 class JobChecks(PublicModel):
