@@ -143,6 +143,8 @@ const ABORTS = [
   ["trace not stored", "The measurements could not be stored in the database.", "Check the database (disk space, connection), then start again."],
   ["snapshot not runnable", "What the run was queued with cannot be run.", "Edit the job or the rig as the technical reason says, then queue a new run."],
   ["rig node restarted", "The rig's I/O node restarted during the run.", "Check the node's power supply, then start again."],
+  ["operator prompt not confirmed", "Nobody confirmed the operator prompt in time: the run was stopped, the rig made safe.",
+    "Queue the run again and confirm the prompt on the run page when it asks (or give the prompt a longer timeout_s in the job)."],
 ];
 
 // {plain, next, technical} of an abort reason; unknown reasons are shown as they are

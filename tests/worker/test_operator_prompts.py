@@ -129,6 +129,23 @@ def test_a_run_waits_in_the_safe_hold_until_the_operator_confirms(
     assert entry["details"]["step"] == 2 and entry["details"]["message"] == MESSAGE
 
 
+@pytest.mark.parametrize("db_kind", ["sqlite"], indirect=True)
+def test_a_prompt_before_the_first_step_waits_before_the_sequence_starts(client, db):
+    run_id = _queue(client, [{"type": "prompt", "message": MESSAGE},
+                             {"type": "ramp", "target_deg": 5.0}])
+    with _serving(db):
+        run = _waiting(client, run_id)
+        assert run["prompt"]["step"] == 0
+        with db.sessionmaker() as s:
+            assert traces.last_seq(s, run_id=run_id) == -1  # nothing measured yet
+        assert client.post(f"{RUNS}/{run_id}/confirm", json={"step": 0}).status_code == 200
+        run = _ended(client, run_id)
+    assert run["status"] == "finished", run["abort_reason"]
+    with db.sessionmaker() as s:
+        tr = traces.read_trace(s, run_id=run_id)
+    assert tr["time_s"][0] == 0.0
+
+
 def test_an_unanswered_prompt_aborts_the_run_after_its_timeout(client, db):
     run_id = _queue(client, _sequence(timeout_s=1.0))
     with _serving(db) as w:
