@@ -21,6 +21,7 @@ generated column (0009), which SQLite does not reflect, and rebuild every index.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 
 import sqlalchemy as sa
@@ -50,14 +51,18 @@ def _status_column(check: str, length: int) -> None:
     bind = op.get_bind()
     sql = bind.exec_driver_sql(
         "SELECT sql FROM sqlite_master WHERE type = 'table' AND name = 'runs'").scalar_one()
-    old = NEW if check == OLD else OLD
-    edits = ((f"\tstatus VARCHAR({old_length}) NOT NULL,", f"\tstatus VARCHAR({length}) NOT NULL,"),
-             (old, check))
-    for before, _ in edits:
-        if sql.count(before) != 1:
-            raise RuntimeError(f"runs: {before.strip()!r} is not once in its table's definition")
-    for before, after in edits:
-        sql = sql.replace(before, after)
+    # the column's definition and the check, however a table copy (batch mode) of a later or
+    # earlier migration quoted and spaced them
+    edits = ((re.compile(r'(?m)^(\s*"?status"?\s+VARCHAR\()\d+(\))'),
+              lambda m: f"{m.group(1)}{length}{m.group(2)}"),
+             (re.compile(r"status\s+IN\s*\(\s*'queued',\s*'running',\s*"
+                         r"(?:'waiting_for_operator',\s*)?'finished',\s*'aborted',\s*"
+                         r"'cancelled'\s*\)"), lambda m: check))
+    for pattern, replace in edits:
+        sql, n = pattern.subn(replace, sql)
+        if n != 1:
+            raise RuntimeError(f"runs: {pattern.pattern!r} is not once in its table's "
+                               "definition")
     version = bind.exec_driver_sql("PRAGMA schema_version").scalar_one()
     bind.exec_driver_sql("PRAGMA writable_schema = ON")
     try:
