@@ -53,14 +53,15 @@ export function liveRun(container, run, { onEnd, onStatus, height = 220 } = {}) 
   // the operator prompt the run waits at (status waiting_for_operator): its message and, for
   // a technician, the Confirm button (POST /runs/{id}/confirm with the step, so that a second
   // click never confirms the next prompt unread); focus goes to it when it appears
-  let shownPrompt = null;
+  let shownPrompt = null; let promptStep = null;
   function showPrompt(s) {
     const p = s.status === "waiting_for_operator" && !TERMINAL.has(s.status) ? s.prompt : null;
     const key = p ? `${p.step}|${p.since}` : null;
     if (key === shownPrompt) return;
-    shownPrompt = key;
+    shownPrompt = key; promptStep = p ? p.step : null;
     clear(promptEl);
     if (!p) return;
+    markSteps();
     const deadline = p.since ? new Date(new Date(p.since).getTime() + 1000 * p.timeout_s) : null;
     const btn = can("technician") ? h("button", { type: "button", id: "prompt-confirm" }, "Confirm") : null;
     if (btn) {
@@ -115,6 +116,16 @@ export function liveRun(container, run, { onEnd, onStatus, height = 220 } = {}) 
         const vals = p.chans.map((c) => [c.replace(/_nm$|_deg$|_bar$/, ""), buffer.view(c), c.endsWith("_nm") ? "N·m" : c.endsWith("_deg") ? "deg" : "bar"]);
         captions[i].textContent = `${fmtDuration(elapsed)} of data: ${describeSeries(vals)}.`;
       });
+    }
+    markSteps(elapsed);
+  }
+
+  // the steps done and the current one: by the elapsed sequence time, or, while the run waits
+  // at a prompt (which takes no time, so the samples cannot say), the prompt's step
+  function markSteps(elapsed = buffer?.lastTime ?? 0) {
+    if (promptStep !== null) {
+      stepEls.forEach((el, i) => { el.className = i < promptStep ? "done" : i === promptStep ? "current" : ""; });
+      return;
     }
     let acc = 0;
     durations.forEach((d, i) => { stepEls[i].className = elapsed >= acc + d ? "done" : elapsed >= acc ? "current" : ""; acc += d; });

@@ -58,6 +58,7 @@ def test_the_run_page_shows_the_prompt_and_its_confirm_button_confirms_it(
     assert page.inner_text("#prompt-title") == "The run waits for the operator (step 2)"
     assert "safe hold" in dialog.inner_text() and "the run is aborted" in dialog.inner_text()
     assert "waiting_for_operator" in page.inner_text("#live-status")
+    assert page.get_attribute("#live-steps span:nth-child(2)", "class") == "current"
     # the dialog takes the focus to its one action
     assert page.evaluate("document.activeElement && document.activeElement.id") == \
         "prompt-confirm"
