@@ -70,6 +70,7 @@ from .link import Sample
 from .metric_buffer import MetricBuffer
 from .orphans import can_log_prefix
 from .rig import Rig, RigCommand, RigError
+from .store import LeaseLostError
 
 log = logging.getLogger(__name__)
 
@@ -477,6 +478,8 @@ class RunExecutor:
                     break  # the confirmation came first
             except AbortError:
                 raise
+            except LeaseLostError as err:  # reaped meanwhile: the run is not ours any more
+                raise AbortError(f"lease lost: {err}"[:MAX_REASON_CHARS]) from err
             except Exception as err:  # a DB outage: the rig stays in its hold; say it once
                 now = time.monotonic()
                 if now - last_warned > 10.0:
