@@ -16,6 +16,7 @@ export const STEP_FIELDS = {
   step: ["type", "target_deg", "settle_s", "reversal_s"],
   step_series: ["type", "positions_deg", "step_sizes_pct", "directions", "settle_s", "approach_speed_deg_s", "reversal_s"],
   ramp_loop: ["type", "from_deg", "to_deg", "speed_deg_s", "hold_s"],
+  prompt: ["type", "message", "timeout_s"],
 };
 
 export function editDistance(a, b) {
@@ -142,6 +143,8 @@ const ABORTS = [
   ["trace not stored", "The measurements could not be stored in the database.", "Check the database (disk space, connection), then start again."],
   ["snapshot not runnable", "What the run was queued with cannot be run.", "Edit the job or the rig as the technical reason says, then queue a new run."],
   ["rig node restarted", "The rig's I/O node restarted during the run.", "Check the node's power supply, then start again."],
+  ["operator prompt not confirmed", "Nobody confirmed the operator prompt in time: the run was stopped, the rig made safe.",
+    "Queue the run again and confirm the prompt on the run page when it asks (or give the prompt a longer timeout_s in the job)."],
 ];
 
 // {plain, next, technical} of an abort reason; unknown reasons are shown as they are
