@@ -78,6 +78,7 @@ class Database:
                                   + " RESTART IDENTITY CASCADE"))
             else:
                 conn.execute(text("UPDATE rigs SET current_run_id = NULL"))
+                conn.execute(text("UPDATE jobs SET golden_run_id = NULL"))
                 conn.execute(text("DROP TRIGGER IF EXISTS audit_log_no_delete"))
                 for t in ACCOUNT_TABLES + TABLES:
                     conn.execute(text(f"DELETE FROM {t}"))

@@ -20,6 +20,10 @@ nominal value, each with an optional marginal band inside the limit::
     Criteria(metrics={"torque_margin_min": {"min": 1.25, "marginal": 0.25},
                       "step_t63_max_s": {"nominal": 0.5, "tolerance": 0.1}})
     # margin 1.6 -> pass, 1.4 -> marginal (within 0.25 of the minimum), 1.2 -> fail
+
+``signature_deviation_pct`` (the run's torque-angle signature against its job's golden run,
+:mod:`valverig.physics.signature`) is limited the same way:
+``Criteria(metrics={"signature_deviation_pct": {"max": 5}})``.
 """
 
 from __future__ import annotations
@@ -231,6 +235,10 @@ _EXTRA_SCALARS = {
     "final_position_error_deg": "final position error [deg]",
     "overshoot_deg": "overshoot [deg]",
     "peak_pressure_bar": "peak pressure [bar]",
+    # issue 17, item 5: against the job's golden run (valverig.physics.signature); null
+    # (the criterion fails, as for any metric not measured) without a golden run's trace
+    "signature_deviation_pct": "torque-angle signature's RMS deviation from the job's golden "
+                               "run [% of max]",
 }
 
 

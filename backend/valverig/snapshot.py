@@ -14,7 +14,8 @@ them, the default actuator sized to the profile; the sequence is parsed once. Th
 checks, campaigns and :func:`run_spec` (the worker and the simulated node) all call it, so a
 lockstep run and an offline simulation of the same snapshot give the same numbers.
 
-Versions: 1 is what the service has written since runs were first stored. A snapshot
+Versions: 1 is what the service has written since runs were first stored (``golden_run_id``
+is an optional key of it, written only when the job had a golden run). A snapshot
 without ``snapshot_version`` (hand-written ones in tests and scripts) is read as version 1,
 its sequence allowed as a bare list of steps.
 """
@@ -137,6 +138,10 @@ class RunSnapshot(_Part):
     # calibration state
     checks: dict[str, Any] | None = None
     calibration: dict[str, Any] | None = None
+    # the job's golden run when the run was queued (issue 17, item 5): the worker compares
+    # the run's torque-angle signature with that run's (signature_deviation_pct). Absent from
+    # what is stored when there is none, so snapshots stored before keep reading as they were
+    golden_run_id: int | None = Field(None, exclude_if=lambda v: v is None)
 
     def stored(self) -> dict[str, Any]:
         """The JSON stored on the run row."""

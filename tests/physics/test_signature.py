@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from valverig.physics.signature import (
+    GoldenRun,
     deviation_metrics,
     golden_signature,
     signature_deviation,
@@ -129,13 +130,13 @@ def test_no_overlap_gives_no_number_but_a_reason():
 def test_the_metrics_name_the_golden_run_and_say_why_when_it_is_unavailable():
     a, m, sp = _strokes()
     trace = {"angle_deg": a, "torque_nm": m, "setpoint_deg": sp}
-    got = deviation_metrics(golden_signature(a, m, sp), trace, max_torque_nm=M_MAX,
-                            golden_run_id=7)
+    got = deviation_metrics(GoldenRun(7, golden_signature(a, m, sp)), trace,
+                            max_torque_nm=M_MAX)
     assert got["signature_deviation_pct"] == pytest.approx(0.0, abs=0.01)
     assert got["signature_deviation"]["golden_run_id"] == 7
     assert got["signature_deviation"]["reason"] is None
-    missing = deviation_metrics(None, trace, max_torque_nm=M_MAX, golden_run_id=7,
-                                unavailable="run 7 has no trace")
+    missing = deviation_metrics(GoldenRun(7, None, "run 7 has no trace"), trace,
+                                max_torque_nm=M_MAX)
     assert missing["signature_deviation_pct"] is None
     assert missing["signature_deviation"]["reason"] == "run 7 has no trace"
 

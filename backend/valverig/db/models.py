@@ -183,6 +183,12 @@ class Job(Base):
     retired: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(default=utcnow)
+    # the job's golden run (migration 0012): a finished run of this job whose torque-angle
+    # signature later runs are compared with (signature_deviation_pct); one at a time. Jobs
+    # and runs refer to each other: this key is added after both tables exist (use_alter)
+    golden_run_id: Mapped[int | None] = mapped_column(
+        ForeignKey("runs.id", use_alter=True), nullable=True,
+        unique=True, index=True)
 
     profile: Mapped[Profile] = relationship(lazy="raise")
     device: Mapped[Device] = relationship(lazy="raise")

@@ -171,20 +171,29 @@ def signature_deviation(golden: GoldenSignature, angle_deg, torque_nm, setpoint_
                                   "golden run's strokes in angle and direction")
     return SignatureDeviation(_rms_pct(both, max_torque_nm),
                               _rms_pct(errors[1], max_torque_nm),
-                              _rms_pct(errors[-1], max_torque_nm), int(len(both)))
+                              _rms_pct(errors[-1], max_torque_nm), len(both))
 
 
-def deviation_metrics(golden: GoldenSignature | None, trace: Mapping[str, np.ndarray], *,
-                      max_torque_nm: float, golden_run_id: int | None,
-                      unavailable: str | None = None) -> dict:
+@dataclass(frozen=True)
+class GoldenRun:
+    """The golden run a run is compared with: its id and its curves, or (``signature``
+    None) why they could not be had."""
+
+    run_id: int
+    signature: GoldenSignature | None
+    unavailable: str | None = None
+
+
+def deviation_metrics(golden: GoldenRun, trace: Mapping[str, np.ndarray], *,
+                      max_torque_nm: float) -> dict:
     """The run's metrics ``signature_deviation_pct`` (a number, or None) and
-    ``signature_deviation`` (the details: golden run, each direction, samples, reason).
-    ``golden`` None: the golden run's trace could not be had, ``unavailable`` says why."""
-    if golden is None:
+    ``signature_deviation`` (the details: golden run, each direction, samples compared, and
+    the reason when there is no number)."""
+    if golden.signature is None:
         res = SignatureDeviation(None, None, None, 0,
-                                 unavailable or "the golden run's trace is unavailable")
+                                 golden.unavailable or "the golden run's trace is unavailable")
     else:
-        res = signature_deviation(golden, trace["angle_deg"], trace["torque_nm"],
+        res = signature_deviation(golden.signature, trace["angle_deg"], trace["torque_nm"],
                                   trace["setpoint_deg"], max_torque_nm=max_torque_nm)
     return {"signature_deviation_pct": res.deviation_pct,
-            "signature_deviation": {"golden_run_id": golden_run_id, **res.to_dict()}}
+            "signature_deviation": {"golden_run_id": golden.run_id, **res.to_dict()}}

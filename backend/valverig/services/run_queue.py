@@ -46,7 +46,7 @@ def _snapshot(jr: JobRun, *, duration_s: float, checks: dict[str, Any]) -> RunSn
         pressure_needed_bar=jr.pressure_needed_bar,
         safety_factor=job.safety_factor if job.safety_factor is not None
         else DEFAULT_SAFETY_FACTOR,
-        checks=checks, calibration=checks["calibration"])
+        checks=checks, calibration=checks["calibration"], golden_run_id=job.golden_run_id)
 
 
 def queue(session: Session, *, job_id: int, rig_name: str | None, control_rate_hz: float,

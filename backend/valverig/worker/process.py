@@ -25,6 +25,7 @@ from ..bus.factory import open_bus
 from ..db.migrate import current_revision, head_revision
 from ..db.models import Run
 from ..db.session import make_engine
+from ..physics.signature import GoldenRun, golden_signature
 from ..physics.simulate import warm_up
 from ..snapshot import read_snapshot
 from .node_runs import raise_priority
@@ -328,12 +329,30 @@ class Worker:
                            0.0)
         log.info("run %s on %s: %s, %s", claimed.run_id, self.opts.rig, spec.strategy,
                  spec.profile.name if spec.profile else "")
+        golden = (self._golden(snap.golden_run_id) if snap.golden_run_id is not None
+                  else None)
         return self.executor.execute(
             claimed.run_id, spec, _Patient(self.store, self.spool_dir),
             criteria=snap.criteria,
             device_max_torque_nm=snap.device.max_allowable_torque_nm,
             device_rated_torque_nm=snap.device.rated_torque_nm,
-            device_simulated=snap.device_simulated)
+            device_simulated=snap.device_simulated, golden=golden)
+
+    def _golden(self, run_id: int) -> GoldenRun:
+        """The golden run's signature, read before the run starts (so the run's end does not
+        wait for it); one that cannot be read gives the metric no number, with the reason,
+        and the run goes on."""
+        try:
+            trace = with_database(lambda: self.store.golden_trace(run_id), "golden run",
+                                  stop=self.stop, limit_s=30.0)
+        except Exception as err:
+            log.warning("golden run %s not readable: %s", run_id, err)
+            return GoldenRun(run_id, None, f"the golden run {run_id}'s trace could not be "
+                             f"read: {type(err).__name__}: {str(err).splitlines()[0][:200]}")
+        if isinstance(trace, str):
+            return GoldenRun(run_id, None, trace)
+        return GoldenRun(run_id, golden_signature(trace["angle_deg"], trace["torque_nm"],
+                                                  trace["setpoint_deg"]))
 
     def _record(self, run_id: int, out: Outcome) -> None:
         """Store the run's outcome (waiting for a restarting database). A run this worker no

@@ -39,6 +39,7 @@ from ..physics.controllers.common import NC, NO, O_DIST, O_I, O_MFEED, O_MREF, O
 from ..physics.kinematics import tau_m
 from ..physics.metrics import MT_MMAX, MT_STABLE, NMT, metrics_from_arrays
 from ..physics.sensors import angle_in_rad, angle_out_deg
+from ..physics.signature import GoldenRun, deviation_metrics
 from ..physics.simulate import (
     NL,
     TRACE_CHANNELS,
@@ -182,6 +183,7 @@ class _Run:
     watch: _Watch | None = None
     watch_thread: threading.Thread | None = None
     kept: MetricBuffer | None = None
+    golden: GoldenRun | None = None  # the job's golden run to compare the signature with
     commanded: bool = False  # the rig was set up for this run: it ends depressurised
     t0_unix: float | None = None
     status: str = "finished"
@@ -218,14 +220,16 @@ class RunExecutor:
     def execute(self, run_id: int, spec: RunSpec, sink: RunSink, *,
                 criteria: dict | None = None, device_max_torque_nm: float | None = None,
                 record_dir: Path | None = None, device_rated_torque_nm: float | None = None,
-                device_simulated: bool = True) -> Outcome:
+                device_simulated: bool = True, golden: GoldenRun | None = None) -> Outcome:
         """Run ``spec`` as run ``run_id``; always ends with the rig in its safe state.
+        With ``golden``, the metrics include ``signature_deviation_pct`` against that run
+        (before the criteria are judged).
 
         Never raises: whatever fails, in the set-up (:meth:`_setup`, :meth:`_open`), the loop
         (:meth:`_loop`) or after it (:meth:`_end`: the rest of the trace, the CAN log, the
         metrics and criteria), ends this run ``aborted`` with the error as its reason, the
         safe state commanded and the trace so far kept; the worker goes on to its next run."""
-        run = _Run(run_id=run_id, spec=spec, t_wall=time.perf_counter())
+        run = _Run(run_id=run_id, spec=spec, t_wall=time.perf_counter(), golden=golden)
         try:
             self._setup(run, device_max_torque_nm=device_max_torque_nm,
                         device_rated_torque_nm=device_rated_torque_nm,
@@ -482,8 +486,11 @@ class RunExecutor:
         met.pop("time_on_stops_s", None)  # the rig does not see the actuator's stops
         if run.kept is not None and run.kept.rows:
             cols = run.kept.array()
-            met.update(trace_metrics({c: cols[:, j] for j, c in enumerate(_METRIC_CHANNELS)},
-                                     run.prep.seq))
+            trace = {c: cols[:, j] for j, c in enumerate(_METRIC_CHANNELS)}
+            met.update(trace_metrics(trace, run.prep.seq))
+            if run.golden is not None:
+                met.update(deviation_metrics(run.golden, trace,
+                                             max_torque_nm=float(run.prep.max_torque_nm)))
         return met
 
     @staticmethod

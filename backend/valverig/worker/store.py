@@ -45,10 +45,11 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from sqlalchemy import Engine, and_, case, exists, select
 from sqlalchemy.orm import Session
 
-from valverig.db import artifacts, leases, traces
+from valverig.db import artifacts, golden, leases, traces
 from valverig.db.models import TERMINAL_STATUSES, VERDICTS, Rig, Run
 from valverig.db.rundata import unit_from_name
 from valverig.db.session import make_sessionmaker
@@ -339,6 +340,12 @@ class RunStore:
         :meth:`finish` too (the CAN log is closed when the run has ended)."""
         with self.stalls.write(self._factory) as session:
             artifacts.put(session, run_id=run_id, kind=kind, data=data, media_type=media_type)
+
+    def golden_trace(self, run_id: int) -> dict[str, np.ndarray] | str:
+        """The signature channels of a golden run (angle, torque, setpoint), or why they
+        cannot be had (:func:`valverig.db.golden.signature_trace`)."""
+        with self._factory() as session:
+            return golden.signature_trace(session, run_id)
 
     def reap_expired(self) -> list[int]:
         """Abort runs whose lease expired ("worker lost"), free their rigs, take rigs with an

@@ -45,7 +45,7 @@ def _job_fields(row: Job) -> dict[str, Any]:
         **{k: getattr(row, k) for k in (
             "id", "name", "description", "profile_id", "device_id", "strategy",
             "criteria", "controller_overrides", "revision", "retired", "created_at",
-            "updated_at")},
+            "updated_at", "golden_run_id")},
         "safety_factor": row.safety_factor if row.safety_factor is not None
         else DEFAULT_SAFETY_FACTOR,
         "sequence_duration_s": summary.duration_s,

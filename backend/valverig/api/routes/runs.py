@@ -1,4 +1,4 @@
-"""/runs: the archive, one run, cancellation."""
+"""/runs: the archive, one run, cancellation, the golden run of a job."""
 
 from __future__ import annotations
 
@@ -9,11 +9,13 @@ from typing import Annotated, get_args
 from fastapi import APIRouter, Depends, Query
 from pydantic import AfterValidator, BeforeValidator
 
+from valverig.api.audit_trail import AuditDep
 from valverig.api.deps import IdPath, OffsetQuery, SessionDep
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.common import MAX_ID, Page
 from valverig.api.schemas.runs import RunPublic, RunStatus, RunSummary, Verdict
 from valverig.api.security import require
+from valverig.db import golden as golden_db
 from valverig.db import runs as svc
 from valverig.db.errors import InvalidError
 from valverig.db.models import Run
@@ -27,19 +29,22 @@ _FIELDS = ("id", "job_id", "profile_id", "device_id", "status", "verdict", "stra
            "abort_reason", "loop_timing")
 
 
-def _summary_dict(row: Run) -> dict:
-    return {**{k: getattr(row, k) for k in _FIELDS}, "rig": row.rig.name}
+def _summary_dict(row: Run, golden: bool) -> dict:
+    return {**{k: getattr(row, k) for k in _FIELDS}, "rig": row.rig.name, "golden": golden}
 
 
-def run_summary(row: Run) -> RunSummary:
-    return RunSummary.model_validate(_summary_dict(row))
+def run_summary(row: Run, *, golden: bool = False) -> RunSummary:
+    """A run in a list; ``golden``: it is its job's golden run now."""
+    return RunSummary.model_validate(_summary_dict(row, golden))
 
 
-def run_public(row: Run) -> RunPublic:
+def run_public(row: Run, *, golden: bool = False) -> RunPublic:
+    """One run with its snapshot; ``golden``: it is its job's golden run now (a run just
+    queued or cancelled is not: only a finished one can be)."""
     snap = row.snapshot or {}
     cal = snap.get("calibration") or {}
     return RunPublic.model_validate({
-        **_summary_dict(row), "snapshot": row.snapshot,
+        **_summary_dict(row, golden), "snapshot": row.snapshot,
         "calibration_state": cal.get("state"), "calibration_expired": bool(cal.get("expired")),
         "checks_overridden": (snap.get("checks") or {}).get("overridden") or []})
 
@@ -153,12 +158,38 @@ def list_runs(
 ) -> Page[RunSummary]:
     """The archive, without snapshots (GET /runs/{id} has it)."""
     rows, total = svc.list_(session, filters=filters, sort=sort, limit=limit, offset=offset)
-    return Page(items=[run_summary(r) for r in rows], total=total, limit=limit, offset=offset)
+    golden = golden_db.golden_of(session, (r.id for r in rows))
+    return Page(items=[run_summary(r, golden=r.id in golden) for r in rows], total=total,
+                limit=limit, offset=offset)
 
 
 @router.get("/{run_id}", response_model=RunPublic, dependencies=[require("viewer")])
 def get_run(run_id: IdPath, session: SessionDep) -> RunPublic:
-    return run_public(svc.get(session, run_id))
+    row = svc.get(session, run_id)
+    return run_public(row, golden=golden_db.is_golden(session, row.id))
+
+
+@router.post("/{run_id}/golden", response_model=RunPublic, dependencies=[require("technician")])
+def mark_golden(run_id: IdPath, session: SessionDep, audit: AuditDep) -> RunPublic:
+    """Make the run its job's golden run (the job's previous one, if any, no longer is):
+    runs of the job queued from now on report `signature_deviation_pct` against it. 409
+    (`not_finished`) for a run that did not finish or has no torque-angle trace; nothing
+    is stored then."""
+    change = golden_db.mark(session, run_id)
+    audit.target("runs", run_id, job_id=change.job_id,
+                 previous_golden_run_id=change.previous_run_id)
+    return run_public(change.run, golden=True)
+
+
+@router.delete("/{run_id}/golden", response_model=RunPublic,
+               dependencies=[require("technician")])
+def unmark_golden(run_id: IdPath, session: SessionDep, audit: AuditDep) -> RunPublic:
+    """The run is no longer its job's golden run (the job has none then); 409
+    (`not_golden`) when it is not the job's golden run. Runs already queued keep comparing
+    with it."""
+    change = golden_db.unmark(session, run_id)
+    audit.target("runs", run_id, job_id=change.job_id)
+    return run_public(change.run, golden=False)
 
 
 @router.post("/{run_id}/cancel", response_model=RunPublic, dependencies=[require("technician")])

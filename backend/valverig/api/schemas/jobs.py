@@ -69,6 +69,9 @@ class JobListItem(PublicModel):
     retired: bool
     created_at: UtcDatetime
     updated_at: UtcDatetime
+    golden_run_id: int | None = Field(
+        None, description="the job's golden run (`POST /runs/{id}/golden`): runs queued "
+        "while it is set report `signature_deviation_pct` against it; null: none")
 
 
 class JobPublic(JobListItem):

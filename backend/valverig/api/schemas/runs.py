@@ -59,6 +59,8 @@ class RunSummary(PublicModel):
     criteria_results: list[CriterionResultOut] | None
     abort_reason: str | None
     loop_timing: dict[str, Any] | None
+    golden: bool = Field(False, description="the golden run of its job now: later runs of "
+                         "the job report signature_deviation_pct against it")
 
 
 class RunPublic(RunSummary):
