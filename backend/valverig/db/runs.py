@@ -1,5 +1,5 @@
-"""Runs: the rig a run is queued for, the archive, cancellation (queueing, with its checks and
-snapshot: :mod:`valverig.services.run_queue`)."""
+"""Runs: the rig a run is queued for, the archive, a unit's history, cancellation (queueing,
+with its checks and snapshot: :mod:`valverig.services.run_queue`)."""
 
 from __future__ import annotations
 
@@ -141,3 +141,15 @@ def cancel(session: Session, run_id: int) -> Run:
 def pick_rig(session: Session, rig_name: str | None) -> Rig:
     """The named rig, or the only registered one (422 naming the choices otherwise)."""
     return _pick_rig(session, rig_name)
+
+
+def runs_of_device(session: Session, device_id: int, *, limit: int = 50
+                   ) -> tuple[list[Run], int]:
+    """A unit's runs, newest first (at most ``limit``; without snapshots), and how many it
+    has. A run names its unit itself (``runs.device_id``, copied when it was queued), so a
+    job retargeted later never moves its runs to another unit."""
+    cond = Run.device_id == device_id
+    total = session.scalar(select(func.count()).select_from(Run).where(cond)) or 0
+    rows = session.scalars(select(Run).where(cond)
+                           .order_by(Run.queued_at.desc(), Run.id.desc()).limit(limit))
+    return list(rows), total

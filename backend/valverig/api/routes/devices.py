@@ -8,9 +8,10 @@ from fastapi import APIRouter, Query, Response, status
 
 from valverig.api.audit_trail import AuditDep
 from valverig.api.deps import IdPath, IfMatchDep, OffsetQuery, SessionDep, etag
+from valverig.api.routes.runs import unit_runs
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.common import Page, RetireRequest
-from valverig.api.schemas.devices import DeviceCreate, DevicePublic, DeviceUpdate
+from valverig.api.schemas.devices import DeviceCreate, DeviceDetail, DevicePublic, DeviceUpdate
 from valverig.api.security import require
 from valverig.db import devices as svc
 
@@ -43,11 +44,17 @@ def create_device(body: DeviceCreate, session: SessionDep, response: Response,
     return DevicePublic.model_validate(row)
 
 
-@router.get("/{device_id}", response_model=DevicePublic, dependencies=[require("viewer")])
-def get_device(device_id: IdPath, session: SessionDep, response: Response) -> DevicePublic:
+@router.get("/{device_id}", response_model=DeviceDetail, dependencies=[require("viewer")])
+def get_device(device_id: IdPath, session: SessionDep, response: Response,
+               runs_limit: Annotated[int, Query(ge=0, le=500, description="how many of the "
+                                                "unit's runs to list, newest first")] = 50,
+               ) -> DeviceDetail:
+    """The unit and its history: `runs` lists its newest runs (with their scalar metrics)
+    and how many it has in all."""
     row = svc.get(session, device_id)
     response.headers["ETag"] = etag(row.revision)
-    return DevicePublic.model_validate(row)
+    return DeviceDetail.model_validate({**DevicePublic.model_validate(row).model_dump(),
+                                        "runs": unit_runs(session, row.id, limit=runs_limit)})
 
 
 @router.put("/{device_id}", response_model=DevicePublic, dependencies=[require("technician")])

@@ -8,13 +8,22 @@ from typing import Annotated, get_args
 
 from fastapi import APIRouter, Depends, Query
 from pydantic import AfterValidator, BeforeValidator
+from sqlalchemy.orm import Session
 
 from valverig.api.audit_trail import AuditDep
 from valverig.api.deps import IdPath, OffsetQuery, SessionDep
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.common import MAX_ID, Page
-from valverig.api.schemas.runs import RunPublic, RunStatus, RunSummary, Verdict
+from valverig.api.schemas.runs import (
+    RunPublic,
+    RunStatus,
+    RunSummary,
+    UnitRun,
+    UnitRuns,
+    Verdict,
+)
 from valverig.api.security import require
+from valverig.criteria import known_metrics
 from valverig.db import golden as golden_db
 from valverig.db import runs as svc
 from valverig.db.errors import InvalidError
@@ -47,6 +56,29 @@ def run_public(row: Run, *, golden: bool = False) -> RunPublic:
         **_summary_dict(row, golden), "snapshot": row.snapshot,
         "calibration_state": cal.get("state"), "calibration_expired": bool(cal.get("expired")),
         "checks_overridden": (snap.get("checks") or {}).get("overridden") or []})
+
+
+def _scalar_metrics(metrics: dict | None) -> dict[str, float | None]:
+    """The run's metrics that criteria can limit, as numbers (null: not measured)."""
+    m = metrics or {}
+    out: dict[str, float | None] = {}
+    for name in known_metrics():
+        if name in m:
+            v = m[name]
+            number = isinstance(v, int | float) and not isinstance(v, bool)
+            out[name] = float(v) if number else None
+    return out
+
+
+def unit_runs(session: Session, device_id: int, *, limit: int) -> UnitRuns:
+    """A unit's history for `GET /devices/{id}`: its runs, newest first, at most ``limit``."""
+    rows, total = svc.runs_of_device(session, device_id, limit=limit)
+    golden = golden_db.golden_of(session, (r.id for r in rows))
+    return UnitRuns(items=[UnitRun.model_validate({
+        **{k: getattr(r, k) for k in ("id", "job_id", "profile_id", "status", "verdict",
+                                      "queued_at", "started_at", "finished_at", "operator")},
+        "rig": r.rig.name, "golden": r.id in golden, "metrics": _scalar_metrics(r.metrics)})
+        for r in rows], total=total, limit=limit)
 
 
 # ISO 8601 date and time with an explicit offset (Z or +hh:mm); pydantic parses the rest.

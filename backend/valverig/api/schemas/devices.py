@@ -8,6 +8,7 @@ from valverig.db import devices
 from valverig.physics.parameters import PositionerParameters
 
 from .common import PublicModel, StrictModel, UtcDatetime
+from .runs import UnitRuns
 
 
 class DeviceCreate(StrictModel):
@@ -66,3 +67,9 @@ class DevicePublic(PublicModel):
     retired: bool
     created_at: UtcDatetime
     updated_at: UtcDatetime
+
+
+class DeviceDetail(DevicePublic):
+    """One unit with its history (`GET /devices/{id}`)."""
+
+    runs: UnitRuns = Field(description="the unit's runs, newest first (`runs_limit` of them)")

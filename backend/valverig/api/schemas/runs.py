@@ -72,3 +72,30 @@ class RunPublic(RunSummary):
         False, description="the run was made on an expired sensor calibration")
     checks_overridden: list[str] = Field(
         default_factory=list, description="checks (sizing, stability) overridden at queueing")
+
+
+class UnitRun(PublicModel):
+    """A run in a unit's history (`GET /devices/{id}`): its outcome and scalar metrics."""
+
+    id: int
+    job_id: int
+    profile_id: int
+    rig: str
+    status: RunStatus
+    verdict: Verdict | None
+    queued_at: UtcDatetime
+    started_at: UtcDatetime | None
+    finished_at: UtcDatetime | None
+    operator: str | None
+    golden: bool = Field(description="the golden run of its job now")
+    metrics: dict[str, float | None] = Field(
+        description="the run's scalar metrics that criteria can limit (e.g. "
+        "torque_rms_error_pct, signature_deviation_pct); null: not measured")
+
+
+class UnitRuns(PublicModel):
+    """A unit's runs, newest first: at most `limit` of `total`."""
+
+    items: list[UnitRun]
+    total: int
+    limit: int
