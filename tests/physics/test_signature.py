@@ -40,9 +40,10 @@ def test_the_same_signature_deviates_by_zero():
     g = golden_signature(a, m, sp)
     res = signature_deviation(g, a, m, sp, max_torque_nm=M_MAX)
     assert res.reason is None
-    # the curve is linear between bin means: a smooth curve sampled finely is within 0.01 %
-    assert res.deviation_pct == pytest.approx(0.0, abs=0.01)
-    assert res.samples == 2 * 2000  # each ramp's samples but its first (the setpoint holds)
+    assert res.deviation_pct == 0.0
+    # 0.5 deg bins over 90 deg: 181 opening (90.0 is a bin of its own), 180 closing (its
+    # first sample, at 90.0, is where the setpoint still held)
+    assert res.bins == 181 + 180
 
 
 def test_a_constant_offset_of_two_percent_of_max_gives_two():
@@ -51,12 +52,6 @@ def test_a_constant_offset_of_two_percent_of_max_gives_two():
     off = 0.02 * M_MAX
     _, m2, _ = _strokes(offset_open=off, offset_close=off)
     res = signature_deviation(g, a, m2, sp, max_torque_nm=M_MAX)
-    # the golden curve is exact up to the interpolation between bin means (< 0.01 %)
-    assert res.deviation_pct == pytest.approx(2.0, abs=0.01)
-    # on a torque linear in angle the interpolation is exact: 2.0 to rounding
-    lin = 1000.0 + 10.0 * a
-    g = golden_signature(a, lin, sp)
-    res = signature_deviation(g, a, lin + off, sp, max_torque_nm=M_MAX)
     np.testing.assert_allclose(res.deviation_pct, 2.0, rtol=1e-9)
     np.testing.assert_allclose([res.opening_pct, res.closing_pct], [2.0, 2.0], rtol=1e-9)
 
@@ -68,7 +63,7 @@ def test_the_strokes_combine_as_one_rms():
     d = stroke_direction(sp)
     run = lin + np.where(d > 0, 0.03 * M_MAX, np.where(d < 0, 0.04 * M_MAX, 0.0))
     res = signature_deviation(g, a, run, sp, max_torque_nm=M_MAX)
-    n_up, n_dn = int((d > 0).sum()), int((d < 0).sum())
+    n_up, n_dn = 181, 180  # angle bins, as above: each angle counts once
     expected = np.sqrt((n_up * 3.0**2 + n_dn * 4.0**2) / (n_up + n_dn))
     np.testing.assert_allclose(res.deviation_pct, expected, rtol=1e-9)
     np.testing.assert_allclose([res.opening_pct, res.closing_pct], [3.0, 4.0], rtol=1e-9)
@@ -84,7 +79,7 @@ def test_only_the_angles_the_golden_run_covers_count():
     run = np.where(a < 46.0, 1000.0 + 10.0 * a, 9000.0)
     res = signature_deviation(g, a, run, sp, max_torque_nm=M_MAX)
     assert res.deviation_pct == pytest.approx(0.0, abs=1e-9)
-    assert 0 < res.samples < int((stroke_direction(sp) != 0).sum())
+    assert res.bins == 91 + 90  # the golden run's bins from 0 to 45 deg (as above)
 
 
 def test_an_angle_that_goes_back_and_forth_within_a_stroke_is_averaged_per_bin():
@@ -119,7 +114,7 @@ def test_no_overlap_gives_no_number_but_a_reason():
     g = golden_signature(ga, 1000.0 + ga, gsp)
     a, _, sp = _strokes(lo=50.0, hi=90.0)
     res = signature_deviation(g, a, 1000.0 + a, sp, max_torque_nm=M_MAX)
-    assert res.deviation_pct is None and res.samples == 0
+    assert res.deviation_pct is None and res.bins == 0
     assert "overlaps" in res.reason
     # a golden run that never moved has no stroke to compare with
     still = golden_signature(np.zeros(50), np.ones(50), np.zeros(50))

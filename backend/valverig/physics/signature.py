@@ -3,19 +3,22 @@ golden run (issue 17, item 5).
 
 Each stroke direction is compared on its own, opening (setpoint increasing) with opening,
 closing (setpoint decreasing) with closing; samples where the setpoint holds still are no
-stroke. The golden run's samples of a direction are averaged per angle bin of width
-``bin_deg`` (its reference curve: well defined even where the angle went back and forth
-within a stroke), and the run's measured torque M is compared with that curve, linearly
-interpolated, at the run's own angles::
+stroke. Both runs' samples of a direction are averaged per angle bin of width ``bin_deg``
+(a curve that is well defined even where the angle went back and forth within a stroke, and
+that averages the measurement noise out: a signature is the systematic curve). In each bin
+k that both runs' strokes of direction d reach, the run's mean torque is compared with the
+golden curve, linearly interpolated, at the run's mean angle in that bin::
 
-    e_i = M_i - M_gold,d(phi_i)                  for each stroke sample i of direction d
-    signature_deviation_pct = 100 * sqrt(mean_i e_i^2) / M_max
+    e_k = M_k - M_gold,d(phi_k)
+    signature_deviation_pct = 100 * sqrt(mean_k e_k^2) / M_max
 
-with phi the valve's opening angle [deg], M the measured resisting torque [N·m] and M_max
-the profile's maximum torque [N·m]; the mean runs over the samples of both strokes that
-lie where the golden run has samples of the same direction (an angle bin without any is a
-gap: only the overlap counts). Samples with a non-finite angle, torque or setpoint are
-left out. No overlap at all gives no number but a reason.
+with phi_k and M_k the run's mean opening angle [deg] and measured resisting torque [N·m]
+in bin k, M_max the profile's maximum torque [N·m]; the mean runs over the common bins of
+both strokes (each angle counts once however long the valve stayed there). A bin only one
+of the runs reaches does not count: only the overlap does. Samples with a non-finite angle,
+torque or setpoint are left out. No overlap at all gives no number but a reason.
+
+The same trace gives exactly 0; a constant torque offset of x % of M_max gives x.
 
 Pure numerics: the caller reads the traces (the worker, from the database).
 """
@@ -48,8 +51,9 @@ def stroke_direction(setpoint_deg: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ReferenceCurve:
-    """One direction of the golden run: the bins that hold samples (their index on the
-    grid ``k = floor(phi / bin_deg)``), the mean angle and mean torque in each."""
+    """One stroke direction of a run binned by angle: the bins that hold samples (their
+    index on the grid ``k = floor(phi / bin_deg)``), the mean angle and mean torque in
+    each."""
 
     bins: np.ndarray  # int64, increasing
     angle_deg: np.ndarray  # strictly increasing (each mean lies inside its bin)
@@ -58,11 +62,6 @@ class ReferenceCurve:
     @property
     def empty(self) -> bool:
         return len(self.bins) == 0
-
-    def covers(self, angle_deg: np.ndarray, bin_deg: float) -> np.ndarray:
-        """Whether each angle falls in a bin of the curve."""
-        k = np.floor(np.asarray(angle_deg, dtype=float) / bin_deg).astype(np.int64)
-        return np.isin(k, self.bins)
 
     def at(self, angle_deg: np.ndarray) -> np.ndarray:
         """The curve's torque at ``angle_deg``: linear between bin means, and beyond the
@@ -127,17 +126,17 @@ def golden_signature(angle_deg, torque_nm, setpoint_deg, *,
 @dataclass(frozen=True)
 class SignatureDeviation:
     """The result: the combined figure and each direction's (None where not measured),
-    the samples compared, and why there is no figure (None when there is one)."""
+    the angle bins compared, and why there is no figure (None when there is one)."""
 
     deviation_pct: float | None
     opening_pct: float | None
     closing_pct: float | None
-    samples: int
+    bins: int
     reason: str | None = None
 
     def to_dict(self) -> dict:
         return {"deviation_pct": self.deviation_pct, "opening_pct": self.opening_pct,
-                "closing_pct": self.closing_pct, "samples": self.samples,
+                "closing_pct": self.closing_pct, "bins": self.bins,
                 "reason": self.reason}
 
 
@@ -157,14 +156,12 @@ def signature_deviation(golden: GoldenSignature, angle_deg, torque_nm, setpoint_
     a, m, d, ok = _finite_strokes(angle_deg, torque_nm, setpoint_deg)
     errors: dict[int, np.ndarray] = {}
     for direction in (1, -1):
-        curve = golden.curve(direction)
+        ref = golden.curve(direction)
         sel = ok & (d == direction)
-        if curve.empty or not sel.any():
-            errors[direction] = np.empty(0)
-            continue
-        aa, mm = a[sel], m[sel]
-        inside = curve.covers(aa, golden.bin_deg)
-        errors[direction] = mm[inside] - curve.at(aa[inside])
+        run = _curve(a[sel], m[sel], golden.bin_deg)
+        common = np.isin(run.bins, ref.bins)
+        errors[direction] = (run.torque_nm[common] - ref.at(run.angle_deg[common])
+                             if not ref.empty else np.empty(0))
     both = np.concatenate([errors[1], errors[-1]])
     if not len(both):
         return SignatureDeviation(None, None, None, 0, "no stroke of this run overlaps the "
@@ -187,7 +184,7 @@ class GoldenRun:
 def deviation_metrics(golden: GoldenRun, trace: Mapping[str, np.ndarray], *,
                       max_torque_nm: float) -> dict:
     """The run's metrics ``signature_deviation_pct`` (a number, or None) and
-    ``signature_deviation`` (the details: golden run, each direction, samples compared, and
+    ``signature_deviation`` (the details: golden run, each direction, angle bins compared, and
     the reason when there is no number)."""
     if golden.signature is None:
         res = SignatureDeviation(None, None, None, 0,
@@ -195,5 +192,7 @@ def deviation_metrics(golden: GoldenRun, trace: Mapping[str, np.ndarray], *,
     else:
         res = signature_deviation(golden.signature, trace["angle_deg"], trace["torque_nm"],
                                   trace["setpoint_deg"], max_torque_nm=max_torque_nm)
+    bin_deg = golden.signature.bin_deg if golden.signature is not None else None
     return {"signature_deviation_pct": res.deviation_pct,
-            "signature_deviation": {"golden_run_id": golden.run_id, **res.to_dict()}}
+            "signature_deviation": {"golden_run_id": golden.run_id, **res.to_dict(),
+                                    "bin_deg": bin_deg}}
