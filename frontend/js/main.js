@@ -11,6 +11,7 @@ import { overviewPage } from "./pages/overview.js";
 import { profilesPage, profilePage } from "./pages/profiles.js";
 import { profileFormPage, profileImportPage } from "./pages/profile_form.js";
 import { devicesPage, deviceFormPage } from "./pages/devices.js";
+import { unitPage } from "./pages/unit.js";
 import { jobsPage, jobPage, jobFormPage } from "./pages/jobs.js";
 import { campaignsPage, campaignPage } from "./pages/campaigns.js";
 
@@ -47,6 +48,7 @@ route(/^\/profiles\/(\d+)\/edit$/, requireSignIn(profileFormPage), { section: "p
 route(/^\/devices$/, requireSignIn(devicesPage), { section: "devices" });
 route(/^\/devices\/new$/, requireSignIn(deviceFormPage), { section: "devices" });
 route(/^\/devices\/(\d+)$/, requireSignIn(deviceFormPage), { section: "devices" });
+route(/^\/devices\/(\d+)\/history$/, requireSignIn(unitPage), { section: "devices" });
 route(/^\/jobs$/, requireSignIn(jobsPage), { section: "jobs" });
 route(/^\/jobs\/new$/, requireSignIn(jobFormPage), { section: "jobs" });
 route(/^\/jobs\/(\d+)$/, requireSignIn(jobPage), { section: "jobs" });

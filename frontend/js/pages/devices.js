@@ -78,5 +78,6 @@ export async function deviceFormPage(ctx) {
     try { await api(`/devices/${dev.id}/retire`, { method: "POST", body: { retired: !dev.retired } }); navigate(location.pathname, { replace: true }); } catch (err) { banner(err.message); }
   }
   put(ctx.main, h("h1", {}, dev ? `Device ${dev.serial}` : "New device"), form,
-    dev ? h("p", {}, h("a", { href: `/archive${qs({ device: dev.id })}` }, "Runs of this device")) : null);
+    dev ? h("p", {}, h("a", { href: `/devices/${dev.id}/history`, id: "device-history" }, "History and signature of this unit"), " · ",
+      h("a", { href: `/archive${qs({ device: dev.id })}` }, "Runs of this device")) : null);
 }

@@ -7,7 +7,7 @@ import { h, put, clear, badge, fmtNum, fmtTime, fmtUnix, fmtDuration, dl, table 
 import { timePlot, xyPlot, plotFigure, describeSeries, COLOURS } from "../plots.js";
 import { liveRun } from "../live.js";
 import { navigate } from "../router.js";
-import { banner } from "../ui.js";
+import { banner, can, confirmDialog } from "../ui.js";
 import { testTypePlots } from "../quality.js";
 import { abortReason } from "../errors.js";
 import { interlockPanel, followRig } from "../interlocks.js";
@@ -24,7 +24,8 @@ export async function runPage(ctx) {
   const snap = run.snapshot || {};
   const statusBadge = h("span", { id: "run-status" }, badge(run.status));
   put(ctx.main, h("h1", {}, `Run ${run.id} `, statusBadge, " ",
-    run.verdict ? h("span", { class: `verdict ${run.verdict}`, id: "run-verdict" }, run.verdict.toUpperCase()) : null));
+    run.verdict ? h("span", { class: `verdict ${run.verdict}`, id: "run-verdict" }, run.verdict.toUpperCase()) : null,
+    run.golden ? [" ", h("span", { class: "badge golden", id: "run-golden", title: "the golden run of its job: later runs of the job are compared with its signature" }, "golden run")] : null));
   const ident = identity(run, snap);
   put(ctx.main, ident);
   if (!TERMINAL.has(run.status)) {
@@ -44,6 +45,7 @@ export async function runPage(ctx) {
     return;
   }
   if (run.abort_reason) put(ctx.main, abortCard(run));
+  if (run.status === "finished" && can("technician")) put(ctx.main, goldenCard(run, snap));
   const downloads = h("div", { class: "actions", id: "downloads" },
     h("a", { class: "button secondary", href: `/api/v1/runs/${id}/trace.csv`, download: "", id: "dl-csv" }, "Trace CSV"),
     h("a", { class: "button secondary", href: `/api/v1/runs/${id}/trace.mf4`, download: "", id: "dl-mf4" }, "MDF4"),
@@ -70,6 +72,32 @@ export async function runPage(ctx) {
     if (!ctx.alive()) { extra.forEach((u) => u.destroy()); return; }
     ctx.onCleanup(() => extra.forEach((u) => u.destroy()));
   } catch (err) { tt.append(h("p", { class: "error" }, err.message)); }
+}
+
+// Mark the run as its job's golden run (or unmark it): later runs of the job report their
+// signature deviation from it.
+function goldenCard(run, snap) {
+  const job = (snap.job || {}).name || `job ${run.job_id}`;
+  async function change(mark) {
+    const sure = await confirmDialog({
+      title: mark ? `Make run ${run.id} the golden run of ${job}?` : `Stop comparing with run ${run.id}?`,
+      confirm: mark ? "Mark as golden run" : "Unmark golden run", cancel: "Back",
+      body: [h("p", {}, mark
+        ? "Runs of the job queued from now on report their torque-angle signature's deviation from this run (signature_deviation_pct); the job's previous golden run, if any, is replaced."
+        : "Runs of the job queued from now on are not compared with a golden run until another is marked.")] });
+    if (!sure) return;
+    try {
+      await api(`/runs/${run.id}/golden`, { method: mark ? "POST" : "DELETE" });
+      navigate(location.pathname, { replace: true });
+      banner(mark ? `Run ${run.id} is now the golden run of ${job}.` : `Run ${run.id} is no longer the golden run of ${job}.`, "info");
+    } catch (err) { banner(err.message); }
+  }
+  return h("div", { class: "card actions", id: "golden-card" },
+    run.golden
+      ? [h("span", {}, `This is the golden run of ${job}.`), h("button", { class: "secondary", id: "unmark-golden", onclick: () => change(false) }, "Unmark golden run")]
+      : [h("button", { id: "mark-golden", onclick: () => change(true) }, "Mark as golden run"),
+        h("span", { class: "muted" }, "later runs of the job are then compared with this run's torque-angle signature")],
+    h("a", { href: `/devices/${run.device_id}/history`, id: "unit-history-link" }, "the unit's history and signature"));
 }
 
 export function abortCard(run) {
@@ -119,7 +147,14 @@ function results(run) {
     ? table(["criterion", "limit", "value", "outcome"], cr.map((c) => h("tr", { class: `outcome-${c.outcome}` },
       h("td", {}, c.description || c.name), h("td", {}, limit(c.limit)), h("td", { class: "num" }, fmtNum(c.value)), h("td", {}, badge(c.outcome)))), { id: "criteria" })
     : h("p", { class: "muted" }, judged ? "No criteria results (the job has no criteria)." : "Not judged: the run did not finish.");
-  return h("div", {}, h("h2", {}, judged ? "Metrics" : "Metrics (partial: the run did not finish, so they are not judged)"), metrics,
+  const sd = m.signature_deviation;
+  const signature = sd && typeof sd === "object"
+    ? h("p", { id: "signature-deviation", class: sd.reason ? "muted" : "" }, sd.reason
+      ? `Signature deviation from the golden run ${sd.golden_run_id}: not measured (${sd.reason}).`
+      : `Signature deviation from the golden run ${sd.golden_run_id}: ${fmtNum(sd.deviation_pct, 3)} % of the maximum torque (opening ${fmtNum(sd.opening_pct, 3)} %, closing ${fmtNum(sd.closing_pct, 3)} %, over ${sd.bins} angle bins of ${fmtNum(sd.bin_deg)} deg).`, " ",
+    h("a", { href: `/runs/${sd.golden_run_id}` }, "the golden run"))
+    : null;
+  return h("div", {}, h("h2", {}, judged ? "Metrics" : "Metrics (partial: the run did not finish, so they are not judged)"), metrics, signature,
     h("h2", {}, "Criteria"), criteria);
 }
 
