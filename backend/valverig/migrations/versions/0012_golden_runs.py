@@ -20,6 +20,7 @@ runs and campaigns refer to. PostgreSQL adds the column and then the named key.
 
 from __future__ import annotations
 
+import sqlite3
 from collections.abc import Sequence
 
 import sqlalchemy as sa
@@ -47,9 +48,13 @@ def upgrade() -> None:
 def downgrade() -> None:
     op.drop_index(INDEX, table_name="jobs")
     if op.get_bind().dialect.name == "sqlite":
-        # SQLite drops no column a key uses: batch mode copies the table (as 0007 does)
-        with op.batch_alter_table("jobs") as batch:
-            batch.drop_column("golden_run_id")
+        if sqlite3.sqlite_version_info >= (3, 35):
+            # SQLite's own DROP COLUMN (its inline key goes with it): batch mode would copy
+            # the jobs table, whose DROP fails while runs refer to it
+            op.execute("ALTER TABLE jobs DROP COLUMN golden_run_id")
+        else:
+            with op.batch_alter_table("jobs") as batch:
+                batch.drop_column("golden_run_id")
     else:
         op.drop_constraint(FK, "jobs", type_="foreignkey")
         op.drop_column("jobs", "golden_run_id")
