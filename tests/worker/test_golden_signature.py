@@ -46,8 +46,12 @@ def test_a_later_run_reports_its_signature_deviation_from_the_golden_run(client,
     job_id = r.json()["id"]
 
     first = _run_one(client, db, job_id)
-    # no golden run yet: the metric is not measured, and its criterion fails as missing
-    assert "signature_deviation_pct" not in first["metrics"]
+    # no golden run yet: the metric is not measured (the criterion asks for it, so the run
+    # says why), and its criterion fails as for any metric missing
+    assert first["metrics"]["signature_deviation_pct"] is None
+    assert first["metrics"]["signature_deviation"]["reason"] == (
+        "the job had no golden run when this run was queued")
+    assert first["metrics"]["signature_deviation"]["golden_run_id"] is None
     assert _criterion(first)["value"] is None and _criterion(first)["outcome"] == "fail"
     r = client.post(f"/api/v1/runs/{first['id']}/golden")
     assert r.status_code == 200, r.text

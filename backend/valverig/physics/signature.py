@@ -174,9 +174,9 @@ def signature_deviation(golden: GoldenSignature, angle_deg, torque_nm, setpoint_
 @dataclass(frozen=True)
 class GoldenRun:
     """The golden run a run is compared with: its id and its curves, or (``signature``
-    None) why they could not be had."""
+    None) why they could not be had (``run_id`` None: the job had no golden run)."""
 
-    run_id: int
+    run_id: int | None
     signature: GoldenSignature | None
     unavailable: str | None = None
 

@@ -44,6 +44,7 @@ _CANCEL_Q = select(Run.cancel_requested).where(Run.id == bindparam("run_id"))
 
 
 DB_OUTAGE_S = 600.0  # how long a finished run's outcome waits for the database
+NO_GOLDEN_RUN = "the job had no golden run when this run was queued"
 
 
 def with_database(fn, what: str, *, stop: threading.Event, limit_s: float = DB_OUTAGE_S):
@@ -329,8 +330,12 @@ class Worker:
                            0.0)
         log.info("run %s on %s: %s, %s", claimed.run_id, self.opts.rig, spec.strategy,
                  spec.profile.name if spec.profile else "")
-        golden = (self._golden(snap.golden_run_id) if snap.golden_run_id is not None
-                  else None)
+        golden = None
+        if snap.golden_run_id is not None:
+            golden = self._golden(snap.golden_run_id)
+        elif "signature_deviation_pct" in ((snap.criteria or {}).get("metrics") or {}):
+            # a criterion asks for the metric: say why it has no number (it fails)
+            golden = GoldenRun(None, None, NO_GOLDEN_RUN)
         return self.executor.execute(
             claimed.run_id, spec, _Patient(self.store, self.spool_dir),
             criteria=snap.criteria,

@@ -149,10 +149,11 @@ function results(run) {
     : h("p", { class: "muted" }, judged ? "No criteria results (the job has no criteria)." : "Not judged: the run did not finish.");
   const sd = m.signature_deviation;
   const signature = sd && typeof sd === "object"
-    ? h("p", { id: "signature-deviation", class: sd.reason ? "muted" : "" }, sd.reason
-      ? `Signature deviation from the golden run ${sd.golden_run_id}: not measured (${sd.reason}).`
-      : `Signature deviation from the golden run ${sd.golden_run_id}: ${fmtNum(sd.deviation_pct, 3)} % of the maximum torque (opening ${fmtNum(sd.opening_pct, 3)} %, closing ${fmtNum(sd.closing_pct, 3)} %, over ${sd.bins} angle bins of ${fmtNum(sd.bin_deg)} deg).`, " ",
-    h("a", { href: `/runs/${sd.golden_run_id}` }, "the golden run"))
+    ? h("p", { id: "signature-deviation", class: sd.reason ? "muted" : "" },
+      `Signature deviation${sd.golden_run_id != null ? ` from the golden run ${sd.golden_run_id}` : ""}: `,
+      sd.reason ? `not measured (${sd.reason}).`
+        : `${fmtNum(sd.deviation_pct, 3)} % of the maximum torque (opening ${fmtNum(sd.opening_pct, 3)} %, closing ${fmtNum(sd.closing_pct, 3)} %, over ${sd.bins} angle bins of ${fmtNum(sd.bin_deg)} deg).`,
+      sd.golden_run_id != null ? [" ", h("a", { href: `/runs/${sd.golden_run_id}` }, "the golden run")] : null)
     : null;
   return h("div", {}, h("h2", {}, judged ? "Metrics" : "Metrics (partial: the run did not finish, so they are not judged)"), metrics, signature,
     h("h2", {}, "Criteria"), criteria);

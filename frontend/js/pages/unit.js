@@ -98,7 +98,9 @@ function trendPlot(fig, runs, name) {
   const el = clear(fig.el);
   const u = new uPlot({
     width: Math.max(280, Math.floor(el.clientWidth || el.parentElement?.clientWidth || 600) - 4), height: 240,
-    scales: { x: { time: true } },
+    // one run (or runs of one value) would give uPlot an empty range: pad it
+    scales: { x: { time: true, range: (u, lo, hi) => (lo === hi ? [lo - 3600, hi + 3600] : [lo, hi]) },
+      y: { range: (u, lo, hi) => (lo === hi ? [lo - Math.max(1, Math.abs(lo) * 0.1), hi + Math.max(1, Math.abs(hi) * 0.1)] : [lo, hi]) } },
     series: [{ label: "time" }, { label: name, stroke: COLOURS.meas, width: 1.5, points: { show: true, size: 7, fill: COLOURS.meas } }],
     axes: [{ label: "run started", size: 40 }, { label: name, size: 60 }],
     legend: { live: true },
