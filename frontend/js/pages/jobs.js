@@ -66,6 +66,7 @@ export async function jobPage(ctx) {
       ["device", device ? h("a", { href: `/devices/${device.id}` }, `${device.serial} (${device.model})`) : String(job.device_id)],
       ["strategy", job.strategy], ["duration", fmtDuration(job.sequence_duration_s)], ["safety factor", String(job.safety_factor)], ["revision", String(job.revision)],
       ["criteria", h("ul", {}, job.criteria_text.map((t) => h("li", {}, t)))],
+      ["golden run", job.golden_run_id != null ? h("a", { href: `/runs/${job.golden_run_id}`, id: "job-golden" }, `run ${job.golden_run_id}`) : "none (a technician marks one on a finished run's page)"],
     ])),
     h("h2", {}, "Sequence"), h("pre", {}, JSON.stringify(job.sequence, null, 2)),
     h("h2", {}, "Controller overrides"), h("pre", {}, JSON.stringify(job.controller_overrides, null, 2)),

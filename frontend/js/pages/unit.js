@@ -91,6 +91,15 @@ function metricNames(runs) {
   return [...PREFERRED.filter((k) => seen.has(k)), ...[...seen].filter((k) => !PREFERRED.includes(k)).sort()];
 }
 
+// [lo, hi] of the values with 5 % of their span on each side; a span of zero is padded by
+// `least` (and, for a value scale, 10 % of the value; a time is padded by `least` alone)
+function padded(values, least, { time = false } = {}) {
+  if (!values.length) return [0, 1];
+  const lo = Math.min(...values); const hi = Math.max(...values);
+  const pad = hi > lo ? 0.05 * (hi - lo) : Math.max(least, time ? 0 : 0.1 * Math.abs(hi));
+  return [lo - pad, hi + pad];
+}
+
 function trendPlot(fig, runs, name) {
   const pts = runs.filter((r) => typeof r.metrics[name] === "number")
     .map((r) => [Date.parse(r.started_at || r.queued_at) / 1000, r.metrics[name]]).sort((a, b) => a[0] - b[0]);
@@ -98,9 +107,8 @@ function trendPlot(fig, runs, name) {
   const el = clear(fig.el);
   const u = new uPlot({
     width: Math.max(280, Math.floor(el.clientWidth || el.parentElement?.clientWidth || 600) - 4), height: 240,
-    // one run (or runs of one value) would give uPlot an empty range: pad it
-    scales: { x: { time: true, range: (u, lo, hi) => (lo === hi ? [lo - 3600, hi + 3600] : [lo, hi]) },
-      y: { range: (u, lo, hi) => (lo === hi ? [lo - Math.max(1, Math.abs(lo) * 0.1), hi + Math.max(1, Math.abs(hi) * 0.1)] : [lo, hi]) } },
+    // the runs' span, padded (one run, or runs of one value, would give an empty range)
+    scales: { x: { time: true, range: padded(xs, 3600, { time: true }) }, y: { range: padded(ys, 1) } },
     series: [{ label: "time" }, { label: name, stroke: COLOURS.meas, width: 1.5, points: { show: true, size: 7, fill: COLOURS.meas } }],
     axes: [{ label: "run started", size: 40 }, { label: name, size: 60 }],
     legend: { live: true },
