@@ -79,6 +79,10 @@ def test_golden_run_and_the_units_signature_in_the_browser(served_lockstep, page
     _no_problems(page, "golden run page")
     shot(page, "run-golden")
 
+    page.goto(f"{base}/jobs/{job_id}")
+    page.wait_for_selector("#job-golden")
+    assert page.inner_text("#job-golden") == f"run {first['id']}"
+
     second = _finished_run(api, job_id)
     # the same simulated unit and job: (close to) no deviation
     assert second["metrics"]["signature_deviation_pct"] < 0.5, second["metrics"]
