@@ -25,6 +25,7 @@ from ..bus.factory import open_bus
 from ..db.migrate import current_revision, head_revision
 from ..db.models import Run
 from ..db.session import make_engine
+from ..physics.signature import GoldenRun, golden_signature
 from ..physics.simulate import warm_up
 from ..snapshot import read_snapshot
 from .node_runs import raise_priority
@@ -43,6 +44,7 @@ _CANCEL_Q = select(Run.cancel_requested).where(Run.id == bindparam("run_id"))
 
 
 DB_OUTAGE_S = 600.0  # how long a finished run's outcome waits for the database
+NO_GOLDEN_RUN = "the job had no golden run when this run was queued"
 
 
 def with_database(fn, what: str, *, stop: threading.Event, limit_s: float = DB_OUTAGE_S):
@@ -341,12 +343,34 @@ class Worker:
                            0.0)
         log.info("run %s on %s: %s, %s", claimed.run_id, self.opts.rig, spec.strategy,
                  spec.profile.name if spec.profile else "")
+        golden = None
+        if snap.golden_run_id is not None:
+            golden = self._golden(snap.golden_run_id)
+        elif "signature_deviation_pct" in ((snap.criteria or {}).get("metrics") or {}):
+            # a criterion asks for the metric: say why it has no number (it fails)
+            golden = GoldenRun(None, None, NO_GOLDEN_RUN)
         return self.executor.execute(
             claimed.run_id, spec, _Patient(self.store, self.spool_dir),
             criteria=snap.criteria,
             device_max_torque_nm=snap.device.max_allowable_torque_nm,
             device_rated_torque_nm=snap.device.rated_torque_nm,
-            device_simulated=snap.device_simulated)
+            device_simulated=snap.device_simulated, golden=golden)
+
+    def _golden(self, run_id: int) -> GoldenRun:
+        """The golden run's signature, read before the run starts (so the run's end does not
+        wait for it); one that cannot be read gives the metric no number, with the reason,
+        and the run goes on."""
+        try:
+            trace = with_database(lambda: self.store.golden_trace(run_id), "golden run",
+                                  stop=self.stop, limit_s=30.0)
+        except Exception as err:
+            log.warning("golden run %s not readable: %s", run_id, err)
+            return GoldenRun(run_id, None, f"the golden run {run_id}'s trace could not be "
+                             f"read: {type(err).__name__}: {str(err).splitlines()[0][:200]}")
+        if isinstance(trace, str):
+            return GoldenRun(run_id, None, trace)
+        return GoldenRun(run_id, golden_signature(trace["angle_deg"], trace["torque_nm"],
+                                                  trace["setpoint_deg"]))
 
     def _record(self, run_id: int, out: Outcome) -> None:
         """Store the run's outcome (waiting for a restarting database). A run this worker no
