@@ -22,8 +22,9 @@ from sqlalchemy.orm import Session, sessionmaker
 from helpers.auth import TEST_PASSWORD, make_client
 from helpers.pg_schema import drop_postgres_schema, make_postgres_schema
 
-TABLES = ("campaign_chunks", "campaigns", "run_artifacts", "run_trace_chunks", "runs",
-          "rig_calibrations", "jobs", "devices", "profiles", "rigs")
+TABLES = ("campaign_chunks", "campaigns", "run_artifacts", "run_trace_chunks", "lot_runs",
+          "runs", "lots", "rig_calibrations", "jobs", "devices", "device_models", "profiles",
+          "rigs")
 # children first (SQLite deletes in this order); the audit log refuses DELETE by a trigger
 ACCOUNT_TABLES = ("audit_log", "login_attempts", "browser_sessions", "api_tokens", "users")
 SQLITE_AUDIT_NO_DELETE = ("CREATE TRIGGER audit_log_no_delete BEFORE DELETE ON audit_log "

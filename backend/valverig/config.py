@@ -47,6 +47,11 @@ class Settings(BaseSettings):
         None, description="where a worker spools trace chunks while the database is away "
         "(default: valverig-spool in the system's temporary directory)"
     )
+    register_units_on_the_fly: bool = Field(
+        True, description="a run or lot queued for a serial that no unit has registers that "
+        "unit (of the job's device model; audited); false: 422, units are registered with "
+        "POST /devices first"
+    )
     max_body_bytes: int = Field(
         4 * 1024 * 1024, ge=1024, description="largest request body accepted (413 beyond)"
     )

@@ -1,5 +1,6 @@
 """Demo data for an empty database: the built-in profiles, the simulated rig ``sim-1``, a
-simulated scotch-yoke device and an acceptance job that a good run passes.
+simulated scotch-yoke device model with one unit and acceptance jobs that a good run passes
+(each pins that unit, so a run is queued without a serial).
 
 Idempotent: each kind is seeded only while its table is empty.
 """
@@ -13,7 +14,7 @@ from sqlalchemy.orm import Session
 
 from valverig.auth.principal import SYSTEM
 from valverig.criteria import Criteria
-from valverig.db import audit, devices, jobs, profiles, rigs
+from valverig.db import audit, device_models, devices, jobs, profiles, rigs
 from valverig.db.models import Device, Job, Profile, Rig, utcnow
 from valverig.physics.parameters import PositionerParameters, RigParameters
 from valverig.physics.profiles import builtin_names, builtin_profile
@@ -80,8 +81,8 @@ def seed(session: Session) -> list[str]:
             profiles.create(session, profile=builtin_profile(name), source="builtin")
         done.append("built-in profiles " + ", ".join(builtin_names()))
     if _empty(session, Device):
-        devices.create(
-            session, serial=DEMO_SERIAL, model="SY-5000 (simulated)",
+        model = device_models.create(
+            session, model="SY-5000 (simulated)",
             manufacturer="valverig demo", actuator_type="scotch_yoke",
             description="simulated pneumatic single-acting scotch-yoke actuator with a PI "
                         "positioner (physics defaults)",
@@ -90,6 +91,7 @@ def seed(session: Session) -> list[str]:
             rated_torque_nm=7000.0, max_allowable_torque_nm=7500.0, supply_pressure_bar=6.0,
             simulation=PositionerParameters(),
         )
+        devices.create(session, serial=DEMO_SERIAL, device_model_id=model.id)
         done.append(f"device {DEMO_SERIAL}")
     if _empty(session, Job):
         profile_id = session.scalar(select(Profile.id).where(Profile.name == "paper-nominal")

@@ -14,9 +14,13 @@ them, the default actuator sized to the profile; the sequence is parsed once. Th
 checks, campaigns and :func:`run_spec` (the worker and the simulated node) all call it, so a
 lockstep run and an offline simulation of the same snapshot give the same numbers.
 
-Versions: 1 is what the service has written since runs were first stored. A snapshot
-without ``snapshot_version`` (hand-written ones in tests and scripts) is read as version 1,
-its sequence allowed as a bare list of steps.
+Versions: 1 is what the service wrote since runs were first stored; 2 (device models,
+issue 17) adds, in ``device``, the unit's model: ``device_model_id`` and
+``device_model_revision`` (the unit's own ``id``, ``serial`` and ``revision`` as in 1; the
+type fields are the model's). A version 1 snapshot reads as version 2 with those two null
+(unknown then: migration 0011 made each device of then a model with the device's id). A
+snapshot without ``snapshot_version`` (hand-written ones in tests and scripts) is read as
+version 1, its sequence allowed as a bare list of steps.
 """
 
 from __future__ import annotations
@@ -34,7 +38,7 @@ from .physics.record import SimOptions
 from .physics.sequence import Step, parse_sequence
 from .physics.simulate import RunSpec
 
-SNAPSHOT_VERSION = 1
+SNAPSHOT_VERSION = 2
 
 
 class SnapshotError(ValueError):
@@ -81,11 +85,15 @@ class ProfilePart(_Part):
 
 
 class DevicePart(_Part):
-    """The device under test (a unit of a model) and, if it has them, its simulation
-    parameters as stored on the device (a partial set is filled with defaults when read)."""
+    """The device under test: the unit (``id``, ``serial``, ``revision``) and its model
+    (``device_model_id``, ``device_model_revision`` since version 2; the type fields) and, if
+    it has them, the model's simulation parameters as stored (a partial set is filled with
+    defaults when read)."""
 
     id: int | None = None
     serial: str | None = None
+    device_model_id: int | None = None
+    device_model_revision: int | None = None
     model: str | None = None
     manufacturer: str | None = None
     actuator_type: str | None = None
@@ -115,7 +123,7 @@ class RigPart(_Part):
 class RunSnapshot(_Part):
     """What a run ran with, as stored on its row (``runs.snapshot``, JSON)."""
 
-    snapshot_version: Literal[1] = SNAPSHOT_VERSION
+    snapshot_version: Literal[2] = SNAPSHOT_VERSION
     software_version: str | None = None
     # the CAN protocol's version; the service that writes snapshots knows no CAN (db never
     # imports bus), so it is null in every snapshot stored so far, and the REST contract
@@ -174,11 +182,18 @@ def read_snapshot(data: RunSnapshot | Mapping[str, Any]) -> RunSnapshot:
         return data
     version = data.get("snapshot_version")
     if version is None:
-        data = _unversioned(data)
+        data, version = _unversioned(data), 1
     elif not isinstance(version, int) or not 1 <= version <= SNAPSHOT_VERSION:
         raise SnapshotError(f"snapshot version {version!r} is not one this valverig reads "
                             f"(1 to {SNAPSHOT_VERSION}); upgrade valverig")
+    if version == 1:
+        data = _version_1(data)
     return RunSnapshot.model_validate(data)
+
+
+def _version_1(data: Mapping[str, Any]) -> dict[str, Any]:
+    """Version 1 as version 2: the same, the unit's model unknown (null)."""
+    return {**data, "snapshot_version": 2}
 
 
 @dataclass(frozen=True)

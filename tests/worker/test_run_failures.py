@@ -104,7 +104,7 @@ def test_device_simulation_parameters_the_model_cannot_start_with_are_named(clie
     r = client.post(f"{J}/{job}/runs", json={})
     assert r.status_code == 422, r.text
     (d,) = r.json()["detail"]
-    assert d["loc"] == ["path", "job_id", "device_id", "simulation", name]
+    assert d["loc"] == ["path", "job_id", "device_model_id", "simulation", name]
     assert words in d["msg"]
     assert _runs(client) == 0
 

@@ -27,10 +27,12 @@ from .routes import (
     audit,
     auth,
     campaigns,
+    device_models,
     devices,
     exports,
     health,
     jobs,
+    lots,
     profiles,
     rigs,
     run_data,
@@ -106,8 +108,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # the time that decides token expiry and login throttling (tests replace it)
     app.state.clock = utcnow
     errors.install(app)
-    for module in (health, auth, tokens, users, audit, profiles, devices, jobs, rigs, runs,
-                   campaigns, stats):
+    for module in (health, auth, tokens, users, audit, profiles, device_models, devices, jobs,
+                   lots, rigs, runs, campaigns, stats):
         app.include_router(module.router, prefix=API_PREFIX)
     app.include_router(run_data.router, prefix=API_PREFIX)
     app.include_router(exports.router, prefix=API_PREFIX)

@@ -1,4 +1,9 @@
-"""Devices under test.
+"""Devices under test: units, each a serial of a device model (:mod:`.device_models`).
+
+A unit is created with its model's id, or (clients written before device models) with the
+type fields, which name the model that has exactly them or a new one
+(:func:`resolve_model`). It is also registered on the fly when a run is queued for a serial
+no unit has (:func:`register`).
 
 A serial is stored as typed (trimmed), and is unique by its *key*: the serial under Unicode
 NFKC case folding (:func:`serial_key`), so that "ABC-1", "abc-1" and the fullwidth "ＡＢＣ-1",
@@ -21,12 +26,15 @@ from sqlalchemy.orm import Session
 from valverig.errors import Issue
 from valverig.physics.parameters import PositionerParameters
 
+from . import device_models
 from .common import check_revision, set_retired_row
 from .errors import ConflictError, InvalidError, NotFoundError
-from .models import SERIAL_KEY_LENGTH, Device, utcnow
+from .models import SERIAL_KEY_LENGTH, Device, DeviceModel, utcnow
 
-FIELDS = ("serial", "model", "manufacturer", "actuator_type", "description", "rated_torque_nm",
-          "max_allowable_torque_nm", "supply_pressure_bar")
+# the type fields a client may still send for a device (all but description and simulation
+# required then); they name a model (resolve_model)
+TYPE_FIELDS = device_models.FIELDS
+REQUIRED_TYPE_FIELDS = tuple(k for k in TYPE_FIELDS if k != "description")
 
 # control (Cc), format (Cf: U+200B-U+200F, U+2060, U+FEFF, bidi controls, ...), surrogate
 # (Cs), unassigned (Cn: a later Unicode could give it a different key) and the line and
@@ -113,42 +121,107 @@ def _write(session: Session, row: Device, change: Callable[[], None]) -> None:
         raise _duplicate(row.serial, holder) from err
 
 
-def create(session: Session, *, serial: str, model: str, manufacturer: str, actuator_type: str,
-           rated_torque_nm: float, max_allowable_torque_nm: float, supply_pressure_bar: float,
-           description: str = "", simulation: PositionerParameters | None = None) -> Device:
+def resolve_model(session: Session, *, device_model_id: int | None,
+                  simulation: PositionerParameters | None, current: DeviceModel | None = None,
+                  **type_fields: Any) -> tuple[DeviceModel, bool]:
+    """The model a device is to be a unit of, and whether it was created: the one named by
+    ``device_model_id``, or (type fields instead) ``current`` when it has exactly them, else
+    the model (not retired) that has exactly them, else a new one. 422 naming the field for
+    both or neither, or some type fields missing."""
+    given = {k: v for k, v in type_fields.items() if v is not None}
+    if device_model_id is not None:
+        if given or simulation is not None:
+            raise InvalidError([Issue(("device_model_id",), "give device_model_id or the type "
+                                      "fields (" + ", ".join(sorted(given) or ["simulation"])
+                                      + "), not both: a device model's fields are changed "
+                                      "with PUT /device-models/{id}")])
+        if current is not None and current.id == device_model_id:
+            return current, False  # a unit stays with its model, retired or not
+        return device_models.referenced(session, device_model_id), False
+    if not given:
+        raise InvalidError([Issue(("device_model_id",), "Field required: give the id of the "
+                                  "device model this unit is of (GET /device-models); or, as "
+                                  "before device models, the type fields (model, "
+                                  "manufacturer, ...)")], type="missing")
+    missing = [k for k in REQUIRED_TYPE_FIELDS if k not in given]
+    if missing:
+        raise InvalidError([Issue((k,), "Field required (or give device_model_id instead of "
+                                  "the type fields)") for k in missing], type="missing")
+    fields = {"description": "", **given}
+    if current is not None and _same_type(current, fields, simulation):
+        return current, False
+    return device_models.find_or_create(session, simulation=simulation, **fields)
+
+
+def _same_type(model: DeviceModel, fields: dict[str, Any],
+               simulation: PositionerParameters | None) -> bool:
+    sim = None if simulation is None else simulation.model_dump(mode="json")
+    return (all(getattr(model, k) == fields[k] for k in TYPE_FIELDS)
+            and model.simulation == sim)
+
+
+def find(session: Session, serial: str) -> Device | None:
+    """The unit whose serial reads as ``serial`` (normalised: :func:`serial_key`)."""
+    return _holder(session, serial_key(serial))
+
+
+def register(session: Session, *, serial: str, device_model: DeviceModel) -> Device:
+    """A new unit of ``device_model`` (409 when its serial is taken meanwhile)."""
+    serial = _check_serial(serial)
+    row = Device(serial=serial, serial_key=serial_key(serial), device_model=device_model,
+                 revision=1)
+    _write(session, row, lambda: session.add(row))
+    return row
+
+
+def create_unit(session: Session, *, serial: str, device_model_id: int | None = None,
+                simulation: PositionerParameters | None = None, **type_fields: Any
+                ) -> tuple[Device, bool]:
+    """A new unit and whether its model was created with it (type fields, no model had
+    them). 409 when the serial exists."""
     serial = _check_serial(serial)
     key = serial_key(serial)
     holder = _holder(session, key)
     if holder is not None:
         raise _duplicate(serial, holder)
-    row = Device(serial=serial, serial_key=key, model=model, manufacturer=manufacturer,
-                 actuator_type=actuator_type, description=description,
-                 rated_torque_nm=rated_torque_nm, max_allowable_torque_nm=max_allowable_torque_nm,
-                 supply_pressure_bar=supply_pressure_bar,
-                 simulation=None if simulation is None else simulation.model_dump(mode="json"))
+    model, created = resolve_model(session, device_model_id=device_model_id,
+                                   simulation=simulation, **type_fields)
+    row = Device(serial=serial, serial_key=key, device_model=model, revision=1)
     _write(session, row, lambda: session.add(row))
-    return row
+    return row, created
 
 
-def replace(session: Session, device_id: int, *, if_match: int | None = None,
-            simulation: PositionerParameters | None, **fields: Any) -> Device:
+def create(session: Session, *, serial: str, device_model_id: int | None = None,
+           simulation: PositionerParameters | None = None, **type_fields: Any) -> Device:
+    return create_unit(session, serial=serial, device_model_id=device_model_id,
+                       simulation=simulation, **type_fields)[0]
+
+
+def replace(session: Session, device_id: int, *, if_match: int | None = None, serial: str,
+            device_model_id: int | None = None, simulation: PositionerParameters | None = None,
+            **type_fields: Any) -> Device:
+    """Replace the unit's serial and model. With type fields instead of ``device_model_id``
+    (clients written before device models): the unit keeps its model when it has exactly
+    them, else becomes a unit of the model that has them (or a new one); the model it leaves
+    is not changed (its other units, and archived runs, keep what it says)."""
     row = get(session, device_id)
     check_revision(f"device {device_id}", row.revision, if_match)
-    fields["serial"] = _check_serial(fields["serial"])
+    serial = _check_serial(serial)
     key = row.serial_key
     # a device whose key was suffixed by migration 0008 (a collision) keeps it while its
     # serial stays the same; a new serial gets its plain key
-    if fields["serial"] != row.serial:
-        key = serial_key(fields["serial"])
+    if serial != row.serial:
+        key = serial_key(serial)
         holder = _holder(session, key, but=device_id)
         if holder is not None:
-            raise _duplicate(fields["serial"], holder)
+            raise _duplicate(serial, holder)
+    model, _ = resolve_model(session, device_model_id=device_model_id, simulation=simulation,
+                             current=row.device_model, **type_fields)
 
     def change() -> None:
-        for k in FIELDS:
-            setattr(row, k, fields[k])
+        row.serial = serial
         row.serial_key = key
-        row.simulation = None if simulation is None else simulation.model_dump(mode="json")
+        row.device_model = model
         row.revision += 1
         row.updated_at = utcnow()
 
@@ -165,8 +238,10 @@ def get(session: Session, device_id: int) -> Device:
 
 
 def list_(session: Session, *, include_retired: bool = False, limit: int = 50,
-          offset: int = 0) -> tuple[list[Device], int]:
+          offset: int = 0, device_model_id: int | None = None) -> tuple[list[Device], int]:
     stmt = select(Device)
+    if device_model_id is not None:
+        stmt = stmt.where(Device.device_model_id == device_model_id)
     if not include_retired:
         stmt = stmt.where(Device.retired.is_(False))
     total = session.scalar(select(func.count()).select_from(stmt.subquery())) or 0

@@ -1,4 +1,7 @@
-"""Test jobs: a profile version on a device, with strategy, sequence and criteria.
+"""Test jobs: a profile version on a device model, with strategy, sequence and criteria; a
+job may pin one unit of its model (``device_id``: the unit a run tests when it is queued
+without a serial). A client that names only ``device_id`` (as before device models) gets a
+job of that unit's model, pinned to that unit.
 
 A job's sequence is expanded once, when it is stored (create, replace), and the expansion's
 size is kept with it (:class:`SequenceSummary`): lists and reads never expand a sequence, which
@@ -20,6 +23,7 @@ from valverig.physics.errors import SequenceError
 from valverig.physics.parameters import ControllerSettings
 from valverig.physics.sequence import Step, dump_sequence, expand
 
+from . import device_models
 from .common import check_revision, issues_from_validation, set_retired_row
 from .errors import InvalidError, NotFoundError, invalid
 from .models import Device, Job, Profile, utcnow
@@ -69,10 +73,31 @@ def stored_summary(row: Job) -> SequenceSummary:
     return SequenceSummary(row.sequence_steps, row.sequence_segments, row.sequence_duration_s)
 
 
-def _validated(session: Session, *, profile_id: int, device_id: int, sequence: list[Step],
+def target(session: Session, *, device_model_id: int | None, device_id: int | None
+           ) -> tuple[int, int | None]:
+    """The model a job tests and the unit it pins: ``device_id`` alone names its unit's
+    model; both must agree; 422 naming the field otherwise."""
+    if device_id is not None:
+        unit = _referenced(session, Device, device_id, "device_id", "device")
+        assert isinstance(unit, Device)
+        if device_model_id is None:
+            device_model_id = unit.device_model_id
+        elif unit.device_model_id != device_model_id:
+            raise InvalidError([Issue(("device_id",), f"device {device_id} ({unit.serial!r}) "
+                                      f"is a unit of device model {unit.device_model_id} "
+                                      f"({unit.model!r}), not of device model "
+                                      f"{device_model_id}")], type="wrong_model")
+    if device_model_id is None:
+        raise InvalidError([Issue(("device_model_id",), "Field required: give the device "
+                                  "model the job tests (and, optionally, device_id: a unit "
+                                  "of it the job pins)")], type="missing")
+    device_models.referenced(session, device_model_id)
+    return device_model_id, device_id
+
+
+def _validated(session: Session, *, profile_id: int, sequence: list[Step],
                controller_overrides: dict[str, Any]) -> tuple[list[dict], SequenceSummary]:
     profile = _referenced(session, Profile, profile_id, "profile_id", "profile")
-    _referenced(session, Device, device_id, "device_id", "device")
     summary = summarise_sequence(sequence, profile.run_deg)
     check_overrides(controller_overrides)
     return dump_sequence(sequence), summary
@@ -84,13 +109,16 @@ def _store_summary(row: Job, summary: SequenceSummary) -> None:
     row.sequence_duration_s = summary.duration_s
 
 
-def create(session: Session, *, name: str, profile_id: int, device_id: int, strategy: str,
+def create(session: Session, *, name: str, profile_id: int, strategy: str,
            sequence: list[Step], criteria: Criteria, controller_overrides: dict[str, Any],
+           device_model_id: int | None = None, device_id: int | None = None,
            description: str = "", safety_factor: float | None = None) -> Job:
-    seq, summary = _validated(session, profile_id=profile_id, device_id=device_id,
-                              sequence=sequence, controller_overrides=controller_overrides)
-    row = Job(name=name, description=description, profile_id=profile_id, device_id=device_id,
-              strategy=strategy, sequence=seq,
+    device_model_id, device_id = target(session, device_model_id=device_model_id,
+                                        device_id=device_id)
+    seq, summary = _validated(session, profile_id=profile_id, sequence=sequence,
+                              controller_overrides=controller_overrides)
+    row = Job(name=name, description=description, profile_id=profile_id,
+              device_model_id=device_model_id, device_id=device_id, strategy=strategy, sequence=seq,
               criteria=criteria.model_dump(mode="json", exclude_none=True),
               controller_overrides=dict(controller_overrides), safety_factor=safety_factor)
     _store_summary(row, summary)
@@ -100,15 +128,21 @@ def create(session: Session, *, name: str, profile_id: int, device_id: int, stra
 
 
 def replace(session: Session, job_id: int, *, if_match: int | None = None, name: str,
-            profile_id: int, device_id: int, strategy: str, sequence: list[Step],
+            profile_id: int, strategy: str, sequence: list[Step],
             criteria: Criteria, controller_overrides: dict[str, Any],
+            device_model_id: int | None = None, device_id: int | None = None,
             description: str = "", safety_factor: float | None = None) -> Job:
     row = get(session, job_id)
     check_revision(f"job {job_id}", row.revision, if_match)
-    seq, summary = _validated(session, profile_id=profile_id, device_id=device_id,
-                              sequence=sequence, controller_overrides=controller_overrides)
+    device_model_id, device_id = target(session, device_model_id=device_model_id,
+                                        device_id=device_id)
+    seq, summary = _validated(session, profile_id=profile_id, sequence=sequence,
+                              controller_overrides=controller_overrides)
     row.name, row.description, row.strategy = name, description, strategy
-    row.profile_id, row.device_id, row.sequence = profile_id, device_id, seq
+    row.profile_id, row.sequence = profile_id, seq
+    row.device_model_id, row.device_id = device_model_id, device_id
+    # the relationship loaded with the row follows the new id
+    session.expire(row, ["device_model"])
     _store_summary(row, summary)
     row.criteria = criteria.model_dump(mode="json", exclude_none=True)
     row.controller_overrides = dict(controller_overrides)

@@ -124,20 +124,14 @@ class Profile(Base):
 SERIAL_KEY_LENGTH = 400
 
 
-class Device(Base):
-    """A device under test: actuator and positioner.
+class DeviceModel(Base):
+    """A device model (type): what every unit of it shares, i.e. actuator and positioner,
+    rated and maximum allowable torque, supply pressure and the optional simulation
+    parameters (migration 0011 made one of each device stored before it)."""
 
-    ``serial`` is as typed (trimmed); ``serial_key`` is its normalised form
-    (:func:`valverig.db.devices.serial_key`), unique: serials that read the same are one
-    (migration 0008; a key suffixed ``#<id>`` there marks a collision among older rows).
-    """
-
-    __tablename__ = "devices"
+    __tablename__ = "device_models"
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
-    serial: Mapped[str] = mapped_column(String(100), unique=True)
-    serial_key: Mapped[str] = mapped_column(String(SERIAL_KEY_LENGTH), unique=True,
-                                            index=True)
     model: Mapped[str] = mapped_column(String(200))
     manufacturer: Mapped[str] = mapped_column(String(200))
     actuator_type: Mapped[str] = mapped_column(String(64))
@@ -152,8 +146,56 @@ class Device(Base):
     updated_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 
+# the type fields of a device model, which a device (a unit) reads through from its model
+MODEL_FIELDS = ("model", "manufacturer", "actuator_type", "description", "rated_torque_nm",
+                "max_allowable_torque_nm", "supply_pressure_bar", "simulation")
+
+
+def _through(name: str) -> property:
+    def read(self: Device) -> Any:
+        return getattr(self.device_model, name)
+
+    return property(read, doc=f"the model's ``{name}`` (read only)")
+
+
+class Device(Base):
+    """A device under test: one unit (a serial) of a device model.
+
+    ``serial`` is as typed (trimmed); ``serial_key`` is its normalised form
+    (:func:`valverig.db.devices.serial_key`), unique: serials that read the same are one
+    (migration 0008; a key suffixed ``#<id>`` there marks a collision among older rows).
+    The type data (:data:`MODEL_FIELDS`) is the model's, read through.
+    """
+
+    __tablename__ = "devices"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    serial: Mapped[str] = mapped_column(String(100), unique=True)
+    serial_key: Mapped[str] = mapped_column(String(SERIAL_KEY_LENGTH), unique=True,
+                                            index=True)
+    device_model_id: Mapped[int] = mapped_column(
+        ForeignKey("device_models.id", ondelete="RESTRICT"), index=True)
+    revision: Mapped[int] = mapped_column(Integer, default=1)
+    retired: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+    device_model: Mapped[DeviceModel] = relationship(lazy="joined", innerjoin=True)
+
+    model = _through("model")
+    manufacturer = _through("manufacturer")
+    actuator_type = _through("actuator_type")
+    description = _through("description")
+    rated_torque_nm = _through("rated_torque_nm")
+    max_allowable_torque_nm = _through("max_allowable_torque_nm")
+    supply_pressure_bar = _through("supply_pressure_bar")
+    simulation = _through("simulation")
+
+
 class Job(Base):
-    """A test job: a profile version on a device, strategy, sequence and criteria."""
+    """A test job: a profile version on a device model, strategy, sequence and criteria;
+    ``device_id``, when set, pins one unit of the model (the unit a run tests when it is
+    queued without a serial)."""
 
     __tablename__ = "jobs"
     __table_args__ = (CheckConstraint(_in("strategy", STRATEGIES), name="strategy"),)
@@ -164,8 +206,10 @@ class Job(Base):
     profile_id: Mapped[int] = mapped_column(
         ForeignKey("profiles.id", ondelete="RESTRICT"), index=True
     )
-    device_id: Mapped[int] = mapped_column(
-        ForeignKey("devices.id", ondelete="RESTRICT"), index=True
+    device_model_id: Mapped[int] = mapped_column(
+        ForeignKey("device_models.id", ondelete="RESTRICT"), index=True)
+    device_id: Mapped[int | None] = mapped_column(
+        ForeignKey("devices.id", ondelete="RESTRICT"), nullable=True, index=True
     )
     strategy: Mapped[str] = mapped_column(String(32))
     sequence: Mapped[list[Any]] = mapped_column(JSON)
@@ -185,7 +229,8 @@ class Job(Base):
     updated_at: Mapped[datetime] = mapped_column(default=utcnow)
 
     profile: Mapped[Profile] = relationship(lazy="raise")
-    device: Mapped[Device] = relationship(lazy="raise")
+    device: Mapped[Device | None] = relationship(lazy="raise")
+    device_model: Mapped[DeviceModel] = relationship(lazy="joined", innerjoin=True)
 
 
 class Rig(Base):
@@ -298,6 +343,43 @@ class Run(Base):
     snapshot: Mapped[dict[str, Any]] = deferred(mapped_column(JSON, nullable=False))
 
     rig: Mapped[Rig] = relationship(foreign_keys=[rig_id], lazy="joined", innerjoin=True)
+    # the unit tested (its serial and model are in every run answer), loaded with the run
+    device: Mapped[Device] = relationship(lazy="joined", innerjoin=True)
+    # its place in the lot it was queued in (none: queued alone)
+    lot_entry: Mapped[LotRun | None] = relationship(lazy="joined", viewonly=True)
+
+    @property
+    def lot_id(self) -> int | None:
+        return None if self.lot_entry is None else self.lot_entry.lot_id
+
+
+class Lot(Base):
+    """A lot: runs of one job, one per serial, queued together in order (migration 0011)."""
+
+    __tablename__ = "lots"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="RESTRICT"), index=True)
+    rig_id: Mapped[int] = mapped_column(ForeignKey("rigs.id", ondelete="RESTRICT"))
+    size: Mapped[int] = mapped_column(Integer)
+    created_by: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+    rig: Mapped[Rig] = relationship(lazy="joined", innerjoin=True)
+
+
+class LotRun(Base):
+    """A run of a lot and its place in it (0, 1, ...: the order of the lot's serials). A
+    table of its own, so that the runs table is not altered (on SQLite that copies it)."""
+
+    __tablename__ = "lot_runs"
+    __table_args__ = (UniqueConstraint("lot_id", "position"),)
+
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="RESTRICT"),
+                                        primary_key=True)
+    lot_id: Mapped[int] = mapped_column(ForeignKey("lots.id", ondelete="RESTRICT"))
+    position: Mapped[int] = mapped_column(Integer)
 
 
 class RunTraceChunk(Base):

@@ -13,8 +13,9 @@ from sqlalchemy.orm import Session, undefer
 from valverig.errors import Issue
 
 from . import rigs as rigs_svc
+from .devices import serial_key
 from .errors import ConflictError, InvalidError, NotFoundError
-from .models import TERMINAL_STATUSES, Profile, Rig, Run, utcnow
+from .models import TERMINAL_STATUSES, Device, LotRun, Profile, Rig, Run, utcnow
 
 SORTABLE = {
     "id": Run.id, "queued_at": Run.queued_at, "started_at": Run.started_at,
@@ -60,6 +61,21 @@ class RunFilter:
     rig: str | None = None
     since: datetime | None = None
     until: datetime | None = None
+    # the unit's serial starts with this (compared normalised, as serials are)
+    serial: str | None = None
+    lot: int | None = None
+
+
+def unit_conditions(f: RunFilter, device_id: Any, run_id: Any) -> list[ColumnElement[bool]]:
+    """The filters on the unit and the lot, on the runs' ``device_id`` and ``id`` columns
+    (the archive's runs and the statistics' subquery)."""
+    conds: list[ColumnElement[bool]] = []
+    if f.serial is not None:
+        conds.append(device_id.in_(select(Device.id).where(
+            Device.serial_key.startswith(serial_key(f.serial), autoescape=True))))
+    if f.lot is not None:
+        conds.append(run_id.in_(select(LotRun.run_id).where(LotRun.lot_id == f.lot)))
+    return conds
 
 
 def parse_sort(sort: str | None) -> list[ColumnElement[Any]]:
@@ -108,6 +124,7 @@ def list_(session: Session, *, filters: RunFilter, sort: str | None = None, limi
         conds.append(Run.queued_at >= f.since)
     if f.until is not None:
         conds.append(Run.queued_at < f.until)
+    conds.extend(unit_conditions(f, Run.device_id, Run.id))
     # count(*), not count(id): an index without the id (any of the archive's) can answer it
     total = session.scalar(select(func.count()).select_from(Run).where(*conds)) or 0
     rows = session.scalars(select(Run).where(*conds).order_by(*order).limit(limit).offset(offset))

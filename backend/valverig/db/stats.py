@@ -50,8 +50,8 @@ from sqlalchemy.orm import Session
 from valverig.errors import Issue
 
 from .errors import InvalidError
-from .models import RUN_STATUSES, VERDICTS, Device, Job, Profile, Rig, Run, utcnow
-from .runs import RunFilter
+from .models import RUN_STATUSES, VERDICTS, Device, DeviceModel, Job, Profile, Rig, Run, utcnow
+from .runs import RunFilter, unit_conditions
 
 GroupBy = Literal["device_model", "profile", "job", "rig", "operator", "serial"]
 Bucket = Literal["day", "week", "month"]
@@ -224,8 +224,9 @@ def _register_sqlite(session: Session) -> None:
 
 # --- the statement -------------------------------------------------------------------------
 
-_COLUMNS = ("queued_at", "status", "verdict", "device_id", "profile_id", "job_id", "rig_id",
-            "operator", "torque_rms_error_pct")
+# id: the lot filter's (SQLite's rowid, in every index; PostgreSQL prunes it unless used)
+_COLUMNS = ("id", "queued_at", "status", "verdict", "device_id", "profile_id", "job_id",
+            "rig_id", "operator", "torque_rms_error_pct")
 
 
 def _runs_indexed(dialect: str):
@@ -249,11 +250,22 @@ def _first_of_name(model: Any, name: Any, alias: str):
         first, first.c.name == name).subquery(alias)
 
 
+def _units_by_model_name():
+    """(a unit's id, the lowest id of the units whose model has the same name): the runs
+    grouped by model name, keyed by an integer (as :func:`_first_of_name`)."""
+    names = select(Device.id.label("id"), DeviceModel.model.label("name")).join(
+        DeviceModel, DeviceModel.id == Device.device_model_id).subquery("un")
+    first = select(names.c.name, func.min(names.c.id).label("first_id")).group_by(
+        names.c.name).subquery()
+    return select(names.c.id, first.c.first_id).join(
+        first, first.c.name == names.c.name).subquery("gm")
+
+
 def _group_key(group_by: str | None, r: Any, dialect: str
                ) -> tuple[ColumnElement[Any] | None, Any]:
     """(SQL group key, (relation, its join condition) or None)."""
     if group_by == "device_model":
-        m = _first_of_name(Device, Device.model, "gm")
+        m = _units_by_model_name()
         return m.c.first_id, (m, m.c.id == r.c.device_id)
     if group_by == "profile":
         m = _first_of_name(Profile, Profile.name, "gp")
@@ -272,10 +284,16 @@ def _labels(session: Session, group_by: str | None, keys: set[Any]
     and the profile name of the row a group is keyed by."""
     ids = {k for k in keys if k is not None}
     if group_by in ("job", "rig", "serial", "device_model", "profile") and ids:
-        model, name = {"job": (Job, Job.name), "rig": (Rig, Rig.name),
-                       "serial": (Device, Device.serial), "device_model": (Device, Device.model),
-                       "profile": (Profile, Profile.name)}[group_by]
-        names = dict(session.execute(select(model.id, name).where(model.id.in_(ids))).all())
+        if group_by == "device_model":  # keyed by a unit: its model's name
+            names = dict(session.execute(
+                select(Device.id, DeviceModel.model).join(
+                    DeviceModel, DeviceModel.id == Device.device_model_id)
+                .where(Device.id.in_(ids))).tuples().all())
+        else:
+            model, name = {"job": (Job, Job.name), "rig": (Rig, Rig.name),
+                           "serial": (Device, Device.serial),
+                           "profile": (Profile, Profile.name)}[group_by]
+            names = dict(session.execute(select(model.id, name).where(model.id.in_(ids))).all())
         keep_id = group_by in ("job", "rig", "serial")
         return {k: (names.get(k, f"{group_by} {k}"), k if keep_id else None) for k in ids}
     return {k: (k, None) for k in keys}
@@ -299,6 +317,8 @@ def _conditions(f: RunFilter, r: Any) -> list[ColumnElement[bool]]:
         conds.append(r.c.job_id == f.job)
     if f.rig is not None:
         conds.append(r.c.rig_id.in_(select(Rig.id).where(Rig.name == f.rig)))
+    if f.serial is not None or f.lot is not None:
+        conds.extend(unit_conditions(f, r.c.device_id, r.c.id))
     return conds
 
 

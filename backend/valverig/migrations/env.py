@@ -1,4 +1,11 @@
-"""Alembic environment: one for SQLite and PostgreSQL (batch mode on SQLite)."""
+"""Alembic environment: one for SQLite and PostgreSQL (batch mode on SQLite).
+
+On SQLite, foreign keys are off while the migrations run and checked before they commit
+(``PRAGMA foreign_key_check``; SQLite's documented procedure for altering a table): batch
+mode copies a table, and dropping the original of a table other rows refer to (devices, jobs)
+would otherwise fail. The pragma cannot change inside a transaction, so it is set on the
+driver's connection before the first statement, and set back after.
+"""
 
 from __future__ import annotations
 
@@ -21,6 +28,17 @@ def _run(connection: Connection) -> None:
     )
     with context.begin_transaction():
         context.run_migrations()
+        if connection.dialect.name == "sqlite":
+            broken = connection.exec_driver_sql("PRAGMA foreign_key_check").fetchall()
+            if broken:
+                raise RuntimeError(f"the migration broke foreign keys: {broken[:10]}")
+
+
+def _sqlite_foreign_keys(connection: Connection, on: bool) -> None:
+    if connection.dialect.name == "sqlite":
+        raw = connection.connection.driver_connection
+        assert raw is not None
+        raw.execute(f"PRAGMA foreign_keys={'ON' if on else 'OFF'}")
 
 
 def run_migrations_online() -> None:
@@ -34,8 +52,14 @@ def run_migrations_online() -> None:
             url = get_settings().database_url
         engine = make_engine(url)
     with engine.connect() as connection:
-        _run(connection)
-        connection.commit()
+        _sqlite_foreign_keys(connection, False)
+        try:
+            _run(connection)
+            connection.commit()
+        finally:
+            if connection.in_transaction():
+                connection.rollback()
+            _sqlite_foreign_keys(connection, True)
 
 
 if context.is_offline_mode():

@@ -111,10 +111,13 @@ def prepare(session: Session, *, description: str = "", profile_id: int | None,
     """Validate a campaign and build its definition; reads only. InvalidError names the
     field of anything wrong."""
     job = None
+    # the job's device model's simulation parameters, unless a device is named
+    job_simulation: dict[str, Any] | None = None
     if job_id is not None:
         job = _referenced(session, Job, job_id, "job_id", "job")
         profile_id = job.profile_id if profile_id is None else profile_id
         device_id = job.device_id if device_id is None else device_id
+        job_simulation = job.device_model.simulation
         if sequence is None:
             sequence = job.sequence
     if profile_id is not None and builtin is not None:
@@ -129,7 +132,7 @@ def prepare(session: Session, *, description: str = "", profile_id: int | None,
             raise InvalidError([Issue(("builtin_profile",), f"unknown built-in profile "
                                       f"{builtin!r}; choose one of " + ", ".join(BUILTIN_SCALES))])
         profile = builtin_profile(builtin)
-    simulation = None
+    simulation = job_simulation
     if device_id is not None:
         simulation = _referenced(session, Device, device_id, "device_id", "device").simulation
     rig = RigParameters()

@@ -20,7 +20,7 @@ from valverig.db import calibrations as cal_svc
 from valverig.db import profiles as profiles_svc
 from valverig.db import rigs as rigs_svc
 from valverig.db.errors import InvalidError, invalid
-from valverig.db.models import Device, Job, Profile, Rig
+from valverig.db.models import Device, DeviceModel, Job, Profile, Rig
 from valverig.errors import Issue
 from valverig.physics.errors import ProfileError, ReachError
 from valverig.physics.parameters import PositionerParameters, RigParameters
@@ -34,13 +34,15 @@ from valverig.snapshot import RunSetup, controller_settings, resolve_setup
 
 @dataclass(frozen=True)
 class JobRun:
-    """A run of ``job`` on ``rig``, its parts read once: the profile version, the device, the
-    rig's parameters and the set-up the physics runs (:func:`valverig.snapshot.resolve_setup`)."""
+    """A run of ``job`` on ``rig``, its parts read once: the profile version, the device model
+    (the type data every check uses), the unit the job pins (None: none), the rig's
+    parameters and the set-up the physics runs (:func:`valverig.snapshot.resolve_setup`)."""
 
     job: Job
     rig: Rig
     profile_row: Profile
-    device: Device
+    device_model: DeviceModel
+    pinned_unit: Device | None
     setup: RunSetup
     # the pressure the profile needs, and why the rig cannot reach it (None: it can)
     pressure_needed_bar: float | None
@@ -49,15 +51,15 @@ class JobRun:
 
 def job_run(session: Session, *, job: Job, rig: Rig, control_rate_hz: float,
             refuse_unreachable: bool = False) -> JobRun:
-    """The parts of a run of ``job`` on ``rig``. The positioner model is the device's
+    """The parts of a run of ``job`` on ``rig``. The positioner model is the device model's
     simulation parameters; on a simulated rig without them, the default actuator scaled to
     the profile (what the simulated node runs); none on a real rig without them. 422
     ``no_simulated_actuator`` when there is no default actuator for the profile; with
     ``refuse_unreachable``, 422 ``rig_cannot_reach`` before that (queueing)."""
     prow = profiles_svc.get(session, job.profile_id)
     profile = profiles_svc.to_torque_profile(prow)
-    device = session.get(Device, job.device_id)
-    assert device is not None  # the foreign key guarantees it
+    model = job.device_model
+    unit = None if job.device_id is None else session.get(Device, job.device_id)
     rig_params = rigs_svc.parameters_of(rig)
     needed, unreachable = _reach(profile, rig_params)
     if refuse_unreachable and unreachable is not None:
@@ -70,26 +72,26 @@ def job_run(session: Session, *, job: Job, rig: Rig, control_rate_hz: float,
     try:
         setup = resolve_setup(
             strategy=job.strategy, profile=profile, rig=rig_params,
-            device_simulation=device.simulation,
+            device_simulation=model.simulation,
             controller=controller_settings(control_rate_hz, job.controller_overrides),
             sequence=job.sequence, model_default=rig.simulated)
     except ProfileError as err:
         raise invalid(err, at=("job_id",), says=f"job {job.id}: ", where="path",
                       type="no_simulated_actuator") from err
-    return JobRun(job=job, rig=rig, profile_row=prow, device=device, setup=setup,
-                   pressure_needed_bar=needed, unreachable=unreachable)
+    return JobRun(job=job, rig=rig, profile_row=prow, device_model=model, pinned_unit=unit,
+                  setup=setup, pressure_needed_bar=needed, unreachable=unreachable)
 
 
-# where a physics.runnable issue lies, as the job's fields: its device's simulation
+# where a physics.runnable issue lies, as the job's fields: its device model's simulation
 # parameters, its controller overrides, its profile; the rig's parameters are the rig's
-_RUNNABLE_FIELDS = {"positioner": ("device_id", "simulation"),
+_RUNNABLE_FIELDS = {"positioner": ("device_model_id", "simulation"),
                     "controller": ("controller_overrides",), "profile": ("profile_id",)}
 
 
 def runnable_check(setup: RunSetup) -> tuple[dict[str, Any], list[Issue]]:
     """Whether the model can run the job (:mod:`valverig.physics.runnable`): the checks'
     ``runnable`` entry ``{ok, reasons, fields}`` and the issues, located in the job's fields
-    (``("job_id", "device_id", "simulation", NAME)``) or the rig's (``("rig", "parameters",
+    (``("job_id", "device_model_id", "simulation", NAME)``) or the rig's (``("rig", "parameters",
     NAME)``)."""
     model = setup.positioner if setup.positioner is not None else PositionerParameters()
     found = run_issues(strategy=setup.strategy, profile=setup.profile, rig=setup.rig,
@@ -166,7 +168,7 @@ def _reach(profile: TorqueProfile, rig: RigParameters
 
 def checks_of(session: Session, jr: JobRun) -> dict[str, Any]:
     """The job checks of :func:`job_checks`, from the parts read once."""
-    setup, device = jr.setup, jr.device
+    setup, device = jr.setup, jr.device_model
     sf = jr.job.safety_factor if jr.job.safety_factor is not None else DEFAULT_SAFETY_FACTOR
     sizing = sizing_check(setup.profile.six_points(), rated_torque_nm=device.rated_torque_nm,
                           max_allowable_torque_nm=device.max_allowable_torque_nm,

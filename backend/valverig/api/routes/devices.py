@@ -1,4 +1,4 @@
-"""/devices: devices under test."""
+"""/devices: units under test, each a serial of a device model."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from fastapi import APIRouter, Query, Response, status
 from valverig.api.audit_trail import AuditDep
 from valverig.api.deps import IdPath, IfMatchDep, OffsetQuery, SessionDep, etag
 from valverig.api.routing import StrictJSONRoute
-from valverig.api.schemas.common import Page, RetireRequest
+from valverig.api.schemas.common import MAX_ID, Page, RetireRequest
 from valverig.api.schemas.devices import DeviceCreate, DevicePublic, DeviceUpdate
 from valverig.api.security import require
 from valverig.db import devices as svc
@@ -23,10 +23,12 @@ def _fields(body: DeviceCreate) -> dict:
 
 @router.get("", response_model=Page[DevicePublic], dependencies=[require("viewer")])
 def list_devices(session: SessionDep, include_retired: bool = False,
+                 device_model_id: Annotated[int | None, Query(
+                     ge=1, le=MAX_ID, description="only the units of this model")] = None,
                  limit: Annotated[int, Query(ge=1, le=500)] = 50,
                  offset: OffsetQuery = 0) -> Page[DevicePublic]:
     rows, total = svc.list_(session, include_retired=include_retired, limit=limit,
-                            offset=offset)
+                            offset=offset, device_model_id=device_model_id)
     return Page(items=[DevicePublic.model_validate(r) for r in rows], total=total, limit=limit,
                 offset=offset)
 
@@ -35,9 +37,11 @@ def list_devices(session: SessionDep, include_retired: bool = False,
              dependencies=[require("technician")])
 def create_device(body: DeviceCreate, session: SessionDep, response: Response,
                   audit: AuditDep) -> DevicePublic:
-    """409 when the serial exists."""
-    row = svc.create(session, simulation=body.simulation, **_fields(body))
-    audit.target("devices", row.id, serial=row.serial)
+    """A unit of ``device_model_id``; or, with the type fields instead, of the model that
+    has exactly them (created when none has). 409 when the serial exists."""
+    row, model_created = svc.create_unit(session, simulation=body.simulation, **_fields(body))
+    audit.target("devices", row.id, serial=row.serial, device_model_id=row.device_model_id,
+                 **({"device_model_created": True} if model_created else {}))
     response.headers["ETag"] = etag(row.revision)
     response.headers["Location"] = f"/api/v1/devices/{row.id}"
     return DevicePublic.model_validate(row)
@@ -53,7 +57,9 @@ def get_device(device_id: IdPath, session: SessionDep, response: Response) -> De
 @router.put("/{device_id}", response_model=DevicePublic, dependencies=[require("technician")])
 def replace_device(device_id: IdPath, body: DeviceUpdate, session: SessionDep,
                    if_match: IfMatchDep, response: Response) -> DevicePublic:
-    """Replace the fields (archived runs keep their snapshot); ``If-Match`` a revision."""
+    """Replace the unit's serial and model (archived runs keep their snapshot); ``If-Match``
+    a revision. Type fields instead of ``device_model_id``: the unit keeps its model when it
+    has exactly them, else becomes a unit of the model that has them (or of a new one)."""
     row = svc.replace(session, device_id, if_match=if_match, simulation=body.simulation,
                       **_fields(body))
     response.headers["ETag"] = etag(row.revision)

@@ -23,7 +23,15 @@ from valverig.api.security import require
 from valverig.db import artifacts, rundata
 from valverig.db import runs as runs_svc
 from valverig.db.errors import ConflictError, NotFoundError
-from valverig.db.models import TERMINAL_STATUSES, Device, Job, Profile, Run, RunArtifact
+from valverig.db.models import (
+    TERMINAL_STATUSES,
+    Device,
+    DeviceModel,
+    Job,
+    Profile,
+    Run,
+    RunArtifact,
+)
 from valverig.errors import Issue
 from valverig.reports.identity import RunIdentity
 
@@ -148,7 +156,9 @@ def _names(s: Session, rows: list[Run]) -> dict[str, dict[int, tuple]]:
     job_ids = {r.job_id for r in rows}
     return {
         "device": {i: (a, b) for i, a, b in s.execute(
-            select(Device.id, Device.serial, Device.model).where(Device.id.in_(dev_ids)))},
+            select(Device.id, Device.serial, DeviceModel.model)
+            .join(DeviceModel, DeviceModel.id == Device.device_model_id)
+            .where(Device.id.in_(dev_ids)))},
         "profile": {i: (a, b) for i, a, b in s.execute(
             select(Profile.id, Profile.name, Profile.version)
             .where(Profile.id.in_(prof_ids)))},

@@ -9,6 +9,7 @@ from fastapi import APIRouter, Query, Response, status
 
 from valverig.api.audit_trail import AuditDep
 from valverig.api.deps import IdPath, IfMatchDep, OffsetQuery, SessionDep, SettingsDep, etag
+from valverig.api.routes.lots import lot_public
 from valverig.api.routes.runs import run_public
 from valverig.api.routing import StrictJSONRoute
 from valverig.api.schemas.common import Page, RetireRequest
@@ -22,13 +23,15 @@ from valverig.api.schemas.jobs import (
     SequencePreviewRequest,
     SequenceSummary,
 )
-from valverig.api.schemas.runs import RunCreate, RunPublic
+from valverig.api.schemas.runs import LotCreate, LotPublic, RunCreate, RunPublic
 from valverig.api.security import CurrentPrincipal, require
+from valverig.auth.principal import Principal
 from valverig.criteria import Criteria
+from valverig.db import audit as audit_svc
 from valverig.db import jobs as svc
 from valverig.db import runs as runs_svc
 from valverig.db.errors import ServiceError
-from valverig.db.models import Job
+from valverig.db.models import Job, utcnow
 from valverig.physics.sizing import DEFAULT_SAFETY_FACTOR
 from valverig.services import job_checks as checks_svc
 from valverig.services import run_queue
@@ -43,7 +46,8 @@ def _job_fields(row: Job) -> dict[str, Any]:
     summary = svc.stored_summary(row)
     return {
         **{k: getattr(row, k) for k in (
-            "id", "name", "description", "profile_id", "device_id", "strategy",
+            "id", "name", "description", "profile_id", "device_model_id", "device_id",
+            "strategy",
             "criteria", "controller_overrides", "revision", "retired", "created_at",
             "updated_at")},
         "safety_factor": row.safety_factor if row.safety_factor is not None
@@ -104,28 +108,74 @@ def retire_job(job_id: IdPath, session: SessionDep,
     return job_public(svc.set_retired(session, job_id, (body or RetireRequest()).retired))
 
 
+def _audit_registered(session: SessionDep, audit: AuditDep, principal: Principal,
+                      found: run_queue.Units, job_id: int) -> None:
+    """One audit row per unit registered on the fly, beside the request's own."""
+    now = utcnow()
+    for unit in found.registered:
+        audit_svc.record(session, actor=principal, action="register_unit",
+                         target_type="devices", target_id=unit.id,
+                         client_address=audit.client_address, at=now,
+                         details={"serial": unit.serial, "device_model_id":
+                                  unit.device_model_id, "job_id": job_id,
+                                  "registered": "on the fly, when queueing"})
+
+
 @router.post("/{job_id}/runs", status_code=status.HTTP_202_ACCEPTED, response_model=RunPublic,
              dependencies=[require("technician")])
 def queue_run(job_id: IdPath, session: SessionDep, settings: SettingsDep, response: Response,
               principal: CurrentPrincipal, audit: AuditDep,
               body: RunCreate | None = None) -> RunPublic:
-    """Queue a run with its snapshot (202). Without ``rig``: the only registered rig, else 422
-    naming the choices; 422 with the pressure needed when the rig cannot reach the profile;
-    422 ``undersized_device`` / ``unstable_job`` when the sizing or stability check refuses
-    it, unless overridden (``override_sizing``/``override_stability`` with an
-    ``override_reason``; audited, and kept in the snapshot's ``checks``)."""
+    """Queue a run with its snapshot (202) for the unit with ``serial``: one of the job's
+    device model's units, else registered on the fly (audited; 422 when the lab forbids it,
+    ``VALVERIG_REGISTER_UNITS_ON_THE_FLY=false``); 422 ``wrong_model`` naming both models for
+    a serial of another model's unit; without ``serial``, the unit the job pins (422 when it
+    pins none). Without ``rig``: the only registered rig, else 422 naming the choices; 422
+    with the pressure needed when the rig cannot reach the profile; 422 ``undersized_device``
+    / ``unstable_job`` when the sizing or stability check refuses it, unless overridden
+    (``override_sizing``/``override_stability`` with an ``override_reason``; audited, and
+    kept in the snapshot's ``checks``)."""
     body = body or RunCreate()
+    found = run_queue.Units()
     run = run_queue.queue(session, job_id=job_id, rig_name=body.rig,
                           control_rate_hz=settings.control_rate_hz, operator=principal.name,
+                          serial=body.serial,
+                          register_units=settings.register_units_on_the_fly, found=found,
                           override_sizing=body.override_sizing,
                           override_stability=body.override_stability,
                           override_reason=body.override_reason)
     overridden = run.snapshot["checks"]["overridden"]
-    audit.target("runs", run.id, job_id=job_id, rig=run.rig.name,
+    audit.target("runs", run.id, job_id=job_id, rig=run.rig.name, serial=run.device.serial,
                  **({"overridden": overridden, "override_reason": body.override_reason}
                     if overridden else {}))
+    _audit_registered(session, audit, principal, found, job_id)
     response.headers["Location"] = f"/api/v1/runs/{run.id}"
     return run_public(run)
+
+
+@router.post("/{job_id}/lots", status_code=status.HTTP_201_CREATED, response_model=LotPublic,
+             dependencies=[require("technician")])
+def queue_lot(job_id: IdPath, body: LotCreate, session: SessionDep, settings: SettingsDep,
+              response: Response, principal: CurrentPrincipal, audit: AuditDep) -> LotPublic:
+    """A lot: one run of the job per serial, queued in the order given (each as ``POST
+    /jobs/{id}/runs`` with that serial, the checks made once), all or nothing: a serial that
+    cannot be queued refuses the lot with its index (``["body", "serials", 3]``), and so does
+    a serial given twice (compared as serials are)."""
+    found = run_queue.Units()
+    lot, runs = run_queue.queue_lot(
+        session, job_id=job_id, serials=body.serials, name=body.name, rig_name=body.rig,
+        control_rate_hz=settings.control_rate_hz, operator=principal.name,
+        register_units=settings.register_units_on_the_fly, found=found,
+        override_sizing=body.override_sizing, override_stability=body.override_stability,
+        override_reason=body.override_reason)
+    overridden = runs[0].snapshot["checks"]["overridden"]
+    audit.target("lots", lot.id, job_id=job_id, rig=lot.rig.name, size=lot.size,
+                 run_ids=[r.id for r in runs],
+                 **({"overridden": overridden, "override_reason": body.override_reason}
+                    if overridden else {}))
+    _audit_registered(session, audit, principal, found, job_id)
+    response.headers["Location"] = f"/api/v1/lots/{lot.id}"
+    return lot_public(lot, runs)
 
 
 @router.get("/{job_id}/checks", response_model=JobChecks, dependencies=[require("viewer")])

@@ -15,6 +15,7 @@ from valverig.api.schemas.common import MAX_ID, Page
 from valverig.api.schemas.runs import RunPublic, RunStatus, RunSummary, Verdict
 from valverig.api.security import require
 from valverig.db import runs as svc
+from valverig.db.devices import serial_problem
 from valverig.db.errors import InvalidError
 from valverig.db.models import Run
 from valverig.errors import Issue
@@ -28,7 +29,9 @@ _FIELDS = ("id", "job_id", "profile_id", "device_id", "status", "verdict", "stra
 
 
 def _summary_dict(row: Run) -> dict:
-    return {**{k: getattr(row, k) for k in _FIELDS}, "rig": row.rig.name}
+    return {**{k: getattr(row, k) for k in _FIELDS}, "rig": row.rig.name,
+            "serial": row.device.serial, "device_model_id": row.device.device_model_id,
+            "lot_id": row.lot_id}
 
 
 def run_summary(row: Run) -> RunSummary:
@@ -101,7 +104,12 @@ def archive_filter(
                       "aborted, cancelled; repeatable or comma-separated")] = None,
     verdict: Annotated[list[str] | None, Query(description="pass, marginal, fail; repeatable "
                        "or comma-separated")] = None,
-    device: Annotated[int | None, Query(ge=1, le=MAX_ID, description="device id")] = None,
+    device: Annotated[int | None, Query(ge=1, le=MAX_ID, description="device (unit) id")] = None,
+    serial: Annotated[str | None, Query(min_length=1, max_length=100, description="the "
+                      "unit's serial starts with this (compared ignoring case and Unicode "
+                      "compatibility forms)")] = None,
+    lot: Annotated[int | None, Query(ge=1, le=MAX_ID, description="lot id")] = None,
+    lot_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="= lot")] = None,
     profile: Annotated[int | None, Query(ge=1, le=MAX_ID, description="profile version id")] = None,
     profile_name: Annotated[str | None, Query(description="all versions of a profile")] = None,
     job: Annotated[int | None, Query(ge=1, le=MAX_ID, description="job id")] = None,
@@ -111,10 +119,18 @@ def archive_filter(
 ) -> svc.RunFilter:
     """The archive's filters (GET /runs and GET /runs.csv)."""
     check_time_range(since, until)
+    if lot is not None and lot_id is not None and lot != lot_id:
+        raise InvalidError([Issue(("lot_id",), f"lot_id ({lot_id}) and lot ({lot}) name two "
+                                  "lots: give one")], where="query")
+    if serial is not None:
+        problem = serial_problem(serial.strip())
+        if problem:
+            raise InvalidError([Issue(("serial",), problem)], where="query")
     return svc.RunFilter(status=_split(status, "status", RunStatus),
                          verdict=_split(verdict, "verdict", Verdict), device=device,
                          profile=profile, profile_name=profile_name, job=job, rig=rig,
-                         since=since, until=until)
+                         since=since, until=until, serial=serial,
+                         lot=lot if lot is not None else lot_id)
 
 
 ArchiveFilter = Annotated[svc.RunFilter, Depends(archive_filter)]

@@ -1,4 +1,4 @@
-"""Device-under-test schemas."""
+"""Device-model and device (unit) schemas."""
 
 from __future__ import annotations
 
@@ -7,16 +7,31 @@ from pydantic import Field, field_validator, model_validator
 from valverig.db import devices
 from valverig.physics.parameters import PositionerParameters
 
-from .common import PublicModel, StrictModel, UtcDatetime
+from .common import DbId, PublicModel, StrictModel, UtcDatetime
+
+SERIAL_DESCRIPTION = (
+    "stored as typed (trimmed); unique ignoring case and Unicode compatibility forms "
+    "(\"ABC-1\", \"abc-1\" and fullwidth \"ＡＢＣ-1\" are one serial: 409 naming the device "
+    "that has it); control characters and invisible format characters (U+200B, U+FEFF, ...) "
+    "are refused")
 
 
-class DeviceCreate(StrictModel):
-    serial: str = Field(
-        min_length=1, max_length=100,
-        description="stored as typed (trimmed); unique ignoring case and Unicode "
-        "compatibility forms (\"ABC-1\", \"abc-1\" and fullwidth \"ＡＢＣ-1\" are one "
-        "serial: 409 naming the device that has it); control characters and invisible "
-        "format characters (U+200B, U+FEFF, ...) are refused")
+def check_serial(serial: str) -> str:
+    problem = devices.serial_problem(serial)
+    if problem:
+        raise ValueError(problem)
+    return serial
+
+
+def _check_torques(rated: float | None, maximum: float | None) -> None:
+    if rated is not None and maximum is not None and maximum < rated:
+        raise ValueError(f"max_allowable_torque_nm ({maximum:g}) must not be below "
+                         f"rated_torque_nm ({rated:g})")
+
+
+class DeviceModelCreate(StrictModel):
+    """A device model: the type data every unit of it shares."""
+
     model: str = Field(min_length=1, max_length=200)
     manufacturer: str = Field(min_length=1, max_length=200)
     actuator_type: str = Field(min_length=1, max_length=64,
@@ -29,31 +44,78 @@ class DeviceCreate(StrictModel):
         None, description="positioner model parameters for simulated rigs (defaults fill gaps)"
     )
 
-    @field_validator("serial")
-    @classmethod
-    def _check_serial(cls, serial: str) -> str:
-        problem = devices.serial_problem(serial)
-        if problem:
-            raise ValueError(problem)
-        return serial
+    @model_validator(mode="after")
+    def _torques(self) -> DeviceModelCreate:
+        _check_torques(self.rated_torque_nm, self.max_allowable_torque_nm)
+        return self
+
+
+class DeviceModelUpdate(DeviceModelCreate):
+    """PUT replaces the model's fields (its units read them; archived runs keep theirs)."""
+
+
+class DeviceModelPublic(PublicModel):
+    id: int
+    model: str
+    manufacturer: str
+    actuator_type: str
+    description: str
+    rated_torque_nm: float
+    max_allowable_torque_nm: float
+    supply_pressure_bar: float
+    simulation: dict | None
+    units: int = Field(description="units of the model that are not retired")
+    revision: int
+    retired: bool
+    created_at: UtcDatetime
+    updated_at: UtcDatetime
+
+
+class DeviceCreate(StrictModel):
+    """A unit: a serial of a device model. Give ``device_model_id``; or, as clients written
+    before device models do, the type fields instead (no ``device_model_id``): the unit is
+    then of the model (not retired) that has exactly those fields, or of a new one."""
+
+    serial: str = Field(min_length=1, max_length=100, description=SERIAL_DESCRIPTION)
+    device_model_id: DbId | None = Field(None, description="the model this unit is of")
+    model: str | None = Field(None, min_length=1, max_length=200,
+                              description="type field (without device_model_id)")
+    manufacturer: str | None = Field(None, min_length=1, max_length=200,
+                                     description="type field (without device_model_id)")
+    actuator_type: str | None = Field(None, min_length=1, max_length=64,
+                                      description="type field (without device_model_id)")
+    description: str | None = Field(None, max_length=2000,
+                                    description="type field (without device_model_id)")
+    rated_torque_nm: float | None = Field(None, gt=0.0, le=1e6,
+                                          description="type field (without device_model_id)")
+    max_allowable_torque_nm: float | None = Field(
+        None, gt=0.0, le=1e6, description="type field (without device_model_id)")
+    supply_pressure_bar: float | None = Field(
+        None, gt=0.0, le=1000.0, description="type field (without device_model_id)")
+    simulation: PositionerParameters | None = Field(
+        None, description="type field (without device_model_id): positioner model "
+        "parameters for simulated rigs")
+
+    _serial = field_validator("serial")(check_serial)
 
     @model_validator(mode="after")
-    def _check_torques(self) -> DeviceCreate:
-        if self.max_allowable_torque_nm < self.rated_torque_nm:
-            raise ValueError(
-                f"max_allowable_torque_nm ({self.max_allowable_torque_nm:g}) must not be below "
-                f"rated_torque_nm ({self.rated_torque_nm:g})"
-            )
+    def _torques(self) -> DeviceCreate:
+        _check_torques(self.rated_torque_nm, self.max_allowable_torque_nm)
         return self
 
 
 class DeviceUpdate(DeviceCreate):
-    """PUT replaces the device's fields."""
+    """PUT replaces the unit's serial and model (type fields instead of ``device_model_id``:
+    the unit keeps its model when it has exactly them, else moves to the model that has them,
+    or a new one; no model is changed by it)."""
 
 
 class DevicePublic(PublicModel):
+    """A unit, with its model's type fields read through (as devices had them)."""
+
     id: int
     serial: str
+    device_model_id: int
     model: str
     manufacturer: str
     actuator_type: str

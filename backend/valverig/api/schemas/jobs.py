@@ -20,7 +20,12 @@ class JobCreate(StrictModel):
     name: str = Field(min_length=1, max_length=200)
     description: str = Field("", max_length=2000)
     profile_id: DbId = Field(description="a profile version")
-    device_id: DbId
+    device_model_id: DbId | None = Field(
+        None, description="the device model the job tests (GET /device-models); may be left "
+        "out when device_id is given: the job then tests that unit's model")
+    device_id: DbId | None = Field(
+        None, description="optional: a unit of the model that the job pins, the unit a run "
+        "tests when it is queued without a serial")
     strategy: Strategy
     sequence: list[Step] = Field(default_factory=default_sequence, min_length=1,
                                  max_length=1000)
@@ -31,7 +36,7 @@ class JobCreate(StrictModel):
     safety_factor: float = Field(
         DEFAULT_SAFETY_FACTOR, ge=1.0, le=5.0, allow_inf_nan=False,
         description="sizing check: each of the profile's six torque points times this factor "
-                    "must not exceed the device's rated torque")
+                    "must not exceed the device model's rated torque")
 
 
 class JobUpdate(JobCreate):
@@ -57,7 +62,9 @@ class JobListItem(PublicModel):
     name: str
     description: str
     profile_id: int
-    device_id: int
+    device_model_id: int
+    device_id: int | None = Field(description="the unit the job pins (null: none; a run is "
+                                  "then queued with a serial)")
     strategy: str
     sequence_duration_s: float | None = Field(description="= sequence_summary.duration_s")
     sequence_summary: SequenceSummary
@@ -108,7 +115,7 @@ class JobChecks(PublicModel):
         description="`{ok, reasons, fields}`: whether the model can run the job at all (the "
         "profile's maximum torque at least what the rig resolves and emulates, parameters the "
         "model can start with); `fields` names what to change: `profile_id.torque_nm`, "
-        "`device_id.simulation.NAME`, `controller_overrides.NAME` or `rig.parameters.NAME`")
+        "`device_model_id.simulation.NAME`, `controller_overrides.NAME` or `rig.parameters.NAME`")
     sizing: dict[str, Any]
     stability: dict[str, Any]
     calibration: dict[str, Any]

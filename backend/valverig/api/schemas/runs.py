@@ -2,17 +2,24 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import AfterValidator, Field, model_validator
 
 from .common import PublicModel, StrictModel, UtcDatetime
+from .devices import SERIAL_DESCRIPTION, check_serial
 
 RunStatus = Literal["queued", "running", "finished", "aborted", "cancelled"]
 Verdict = Literal["pass", "marginal", "fail"]
 
 
-class RunCreate(StrictModel):
+Serial = Annotated[str, Field(min_length=1, max_length=100), AfterValidator(check_serial)]
+MAX_LOT_SIZE = 1000
+
+
+class _Overrides(StrictModel):
+    """Queueing options shared by a run and a lot."""
+
     rig: str | None = Field(None, description="rig name; default: the only registered rig")
     override_sizing: bool = Field(
         False, description="queue although the sizing check finds the device undersized "
@@ -24,11 +31,27 @@ class RunCreate(StrictModel):
                                         description="why the check is overridden")
 
     @model_validator(mode="after")
-    def _reason(self) -> RunCreate:
+    def _reason(self) -> _Overrides:
         if (self.override_sizing or self.override_stability) and not self.override_reason:
             raise ValueError("override_reason is required with override_sizing or "
                              "override_stability")
         return self
+
+
+class RunCreate(_Overrides):
+    serial: Serial | None = Field(
+        None, description="the unit under test: found among the units of the job's device "
+        "model (" + SERIAL_DESCRIPTION + "), or registered on the fly (unless the lab "
+        "forbids it); may be left out only when the job pins a unit")
+
+
+class LotCreate(_Overrides):
+    serials: list[Serial] = Field(
+        min_length=1, max_length=MAX_LOT_SIZE,
+        description="one run per serial, queued in this order; no serial twice (compared "
+        "as for a run)")
+    name: str | None = Field(None, min_length=1, max_length=200,
+                             description="default: the job's name and the lot's size")
 
 
 class CriterionResultOut(PublicModel):
@@ -43,7 +66,10 @@ class RunSummary(PublicModel):
     id: int
     job_id: int
     profile_id: int
-    device_id: int
+    device_id: int = Field(description="the unit tested")
+    serial: str = Field(description="the unit's serial")
+    device_model_id: int = Field(description="the unit's device model")
+    lot_id: int | None = Field(description="the lot the run was queued in (null: none)")
     rig: str
     status: RunStatus
     verdict: Verdict | None
@@ -70,3 +96,29 @@ class RunPublic(RunSummary):
         False, description="the run was made on an expired sensor calibration")
     checks_overridden: list[str] = Field(
         default_factory=list, description="checks (sizing, stability) overridden at queueing")
+
+
+class LotCounts(PublicModel):
+    pass_: int = Field(alias="pass", serialization_alias="pass")
+    marginal: int
+    fail: int
+    no_verdict: int = Field(description="ended without a verdict (aborted, cancelled, or no "
+                            "criteria)")
+    pending: int = Field(description="not ended yet (queued, running)")
+
+
+class LotSummary(PublicModel):
+    id: int
+    name: str
+    job_id: int
+    rig: str
+    size: int
+    created_by: str | None
+    created_at: UtcDatetime
+    counts: LotCounts
+    yield_pct: float | None = Field(description="passed runs in percent of the runs with a "
+                                    "verdict (null: none yet)")
+
+
+class LotPublic(LotSummary):
+    runs: list[RunSummary] = Field(description="the lot's runs, in the order of its serials")
