@@ -46,13 +46,19 @@ def test_the_fixtures_are_there():
 def test_a_stored_version_1_snapshot_reads_into_the_same_run(path: Path):
     stored = json.loads(path.read_text())
     expected = json.loads(path.with_suffix(".spec.json").read_text())
+    assert stored["snapshot_version"] == 1
     snap = read_snapshot(stored)
-    assert snap.snapshot_version == 1
+    # read as the current version (2, issue 17): the unit's model is unknown in version 1
+    assert snap.snapshot_version == SNAPSHOT_VERSION == 2
+    assert (snap.device.device_model_id, snap.device.device_model_revision) == (None, None)
     # JSON floats survive the round trip bit for bit, so the comparison is exact
     assert _digest(run_spec(stored, seed=7)) == expected
     assert _digest(snap.setup().run_spec(seed=7)) == expected
-    # nothing is lost or added: what the service stores now is what it stored then
-    assert snap.stored() == stored
+    # nothing is lost, and nothing is added but the version and the model's two keys
+    upgraded = {**stored, "snapshot_version": 2,
+                "device": {**stored["device"], "device_model_id": None,
+                           "device_model_revision": None}}
+    assert snap.stored() == upgraded
     assert read_snapshot(snap.stored()) == snap
 
 
@@ -75,14 +81,15 @@ def _curve() -> dict[str, list[float]]:
 def test_an_unversioned_snapshot_is_read_as_version_1_with_a_bare_list_sequence():
     snap = read_snapshot({"profile": {"name": "flat", "opening": _curve(), "closing": _curve()},
                           "sequence": [{"type": "stroke"}], "strategy": "flow_control"})
-    assert snap.snapshot_version == 1 and snap.sequence.steps == [{"type": "stroke"}]
+    # version 1, read as the current version
+    assert snap.snapshot_version == 2 and snap.sequence.steps == [{"type": "stroke"}]
     assert snap.rig.parameters == RigParameters() and snap.rig.name is None
     assert not snap.device_simulated
 
 
 def test_a_newer_or_unknown_version_is_refused_by_name():
     base = json.loads((DATA / "v1_demo_job_sim1.json").read_text())
-    with pytest.raises(SnapshotError, match="snapshot version 2 is not one"):
+    with pytest.raises(SnapshotError, match="snapshot version 3 is not one"):
         read_snapshot({**base, "snapshot_version": SNAPSHOT_VERSION + 1})
     with pytest.raises(SnapshotError, match="'1'"):
         read_snapshot({**base, "snapshot_version": "1"})
@@ -111,3 +118,15 @@ def test_resolve_setup_takes_the_devices_model_or_the_default_actuator_or_none()
                                "closing": {"angle_deg": [0.0, 80.0], "torque_nm": [0.0, 0.0]}})
     with pytest.raises(ProfileError, match="no torque"):
         resolve_setup(device_simulation=None, **{**kw, "profile": flat0})
+
+
+def test_a_version_2_snapshot_names_the_unit_and_its_model():
+    """Issue 17: the unit (id, serial, revision) and its model (id, revision) are kept."""
+    base = json.loads((DATA / "v1_demo_job_sim1.json").read_text())
+    v2 = {**base, "snapshot_version": 2,
+          "device": {**base["device"], "device_model_id": 7, "device_model_revision": 3}}
+    snap = read_snapshot(v2)
+    assert (snap.device.id, snap.device.serial) == (base["device"]["id"],
+                                                    base["device"]["serial"])
+    assert (snap.device.device_model_id, snap.device.device_model_revision) == (7, 3)
+    assert snap.stored() == v2

@@ -112,7 +112,8 @@ def test_the_database_refuses_two_devices_with_one_key(session, monkeypatch):
     assert conflict.value.ctx == {"device_id": first.id, "serial": "RACE-1"}
     assert session.scalar(select(func.count(Device.id)).where(
         Device.serial_key == "race-1")) == 1
-    session.add(Device(serial="Race-1", serial_key="race-1", **kw))
+    session.add(Device(serial="Race-1", serial_key="race-1",
+                       device_model_id=first.device_model_id))
     with pytest.raises(IntegrityError):
         session.flush()
 

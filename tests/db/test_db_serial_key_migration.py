@@ -11,11 +11,11 @@ from datetime import UTC, datetime
 import pytest
 from alembic import command
 from alembic.script import ScriptDirectory
-from sqlalchemy import insert, inspect, select
+from sqlalchemy import MetaData, Table, insert, inspect, select
 
 from valverig.db import devices, migrate
 from valverig.db.errors import ConflictError
-from valverig.db.models import Device, Job
+from valverig.db.models import Job
 from valverig.db.session import make_engine, make_sessionmaker, transaction
 from valverig.demo import DEMO_SERIAL, seed
 
@@ -50,17 +50,20 @@ def test_devices_stored_before_0008_get_unique_keys(empty_url):
         command.downgrade(migrate.alembic_config(engine), before)
         assert "serial_key" not in {c["name"] for c in inspect(engine).get_columns("devices")}
         now = datetime(2026, 1, 1, tzinfo=UTC)
+        # the devices table as the revision before has it (the models' is today's)
+        legacy_devices = Table("devices", MetaData(), autoload_with=engine)
         with engine.begin() as conn:
             for device_id, serial in LEGACY.items():
-                conn.execute(insert(Device.__table__).values(
+                conn.execute(insert(legacy_devices).values(
                     id=device_id, serial=serial, model="m", manufacturer="x",
                     actuator_type="scotch_yoke", description="", rated_torque_nm=1.0,
                     max_allowable_torque_nm=2.0, supply_pressure_bar=6.0, revision=1,
                     retired=False, created_at=now, updated_at=now))
         migrate.upgrade(engine, REVISION)
-        with make_sessionmaker(engine)() as s:
-            rows = {d.id: d for d in s.scalars(select(Device))}
-            jobs = s.scalar(select(Job.id).limit(1))
+        keyed = Table("devices", MetaData(), autoload_with=engine)  # now with serial_key
+        with engine.connect() as conn:
+            rows = {d.id: d for d in conn.execute(select(keyed))}
+            jobs = conn.scalar(select(Job.id).limit(1))
         assert jobs is not None  # the demo jobs survived both ways
         assert {i: rows[i].serial for i in LEGACY} == LEGACY  # serials stay as typed
         long = devices.serial_key("\ufdfa" * 30)
@@ -71,7 +74,9 @@ def test_devices_stored_before_0008_get_unique_keys(empty_url):
             109: long[:388] + "#109", 110: "strasse-1", 111: "strasse-1#111"}
         demo = next(d for d in rows.values() if d.serial == DEMO_SERIAL)
         assert demo.serial_key == devices.serial_key(DEMO_SERIAL)
-        # from now on, a serial that reads like an older one names the oldest
+        # from now on (today's code, at head), a serial that reads like an older one names
+        # the oldest
+        migrate.upgrade(engine)
         kw = {"model": "m", "manufacturer": "x", "actuator_type": "scotch_yoke",
               "rated_torque_nm": 1.0, "max_allowable_torque_nm": 2.0,
               "supply_pressure_bar": 6.0}
@@ -86,6 +91,7 @@ def test_devices_stored_before_0008_get_unique_keys(empty_url):
             assert row.serial_key == "abc-1#102#"
         command.downgrade(migrate.alembic_config(engine), before)
         assert migrate.upgrade(engine, REVISION) == REVISION
+        assert migrate.upgrade(engine) == migrate.head_revision()
     finally:
         engine.dispose()
 

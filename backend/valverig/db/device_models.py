@@ -111,7 +111,7 @@ def unit_counts(session: Session, model_ids: list[int]) -> dict[int, int]:
     return dict(session.execute(
         select(Device.device_model_id, func.count()).where(
             Device.device_model_id.in_(model_ids), Device.retired.is_(False))
-        .group_by(Device.device_model_id)).tuples().all())
+        .group_by(Device.device_model_id)).all())
 
 
 def set_retired(session: Session, model_id: int, retired: bool) -> DeviceModel:

@@ -73,7 +73,7 @@ def counts(session: Session, lot_ids: list[int]) -> dict[int, Counts]:
     rows = session.execute(
         select(LotRun.lot_id, Run.status, Run.verdict, func.count())
         .join(Run, Run.id == LotRun.run_id).where(LotRun.lot_id.in_(lot_ids))
-        .group_by(LotRun.lot_id, Run.status, Run.verdict)).tuples().all()
+        .group_by(LotRun.lot_id, Run.status, Run.verdict)).all()
     acc: dict[int, dict[str, int]] = {i: {} for i in lot_ids}
     for lot_id, status, verdict, n in rows:
         key = outcome(status, verdict)

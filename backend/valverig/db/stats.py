@@ -288,7 +288,7 @@ def _labels(session: Session, group_by: str | None, keys: set[Any]
             names = dict(session.execute(
                 select(Device.id, DeviceModel.model).join(
                     DeviceModel, DeviceModel.id == Device.device_model_id)
-                .where(Device.id.in_(ids))).tuples().all())
+                .where(Device.id.in_(ids))).all())
         else:
             model, name = {"job": (Job, Job.name), "rig": (Rig, Rig.name),
                            "serial": (Device, Device.serial),
