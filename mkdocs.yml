@@ -34,6 +34,7 @@ nav:
       - Physics as implemented: model.md
       - The model against the paper: physics-study.md
   - Benchmarks: benchmarks.md
+  - Changelog: changelog.md
 
 validation:
   nav:

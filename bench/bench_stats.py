@@ -47,7 +47,7 @@ from valverig.api.app import create_app
 from valverig.config import Settings
 from valverig.db import migrate
 from valverig.db.devices import serial_key
-from valverig.db.models import Device, Job, Profile, Rig, utcnow
+from valverig.db.models import Device, DeviceModel, Job, Profile, Rig, utcnow
 from valverig.db.session import make_engine, make_sessionmaker, transaction
 from valverig.demo import seed
 from valverig.services import run_queue as runs_svc
@@ -100,24 +100,33 @@ def _references(engine: Engine) -> tuple[list[tuple[int, int, int, str]], list[i
                 s.add(p)
                 s.flush()
                 profile_ids.append(p.id)
-        device_ids = []
+        models = []
+        for k in range(N_MODELS):
+            m = DeviceModel(model=f"SY-{1000 * (1 + k)}", manufacturer="bench",
+                            actuator_type="scotch_yoke", description="", rated_torque_nm=7000.0,
+                            max_allowable_torque_nm=7500.0, supply_pressure_bar=6.0,
+                            simulation=None, created_at=now, updated_at=now)
+            s.add(m)
+            s.flush()
+            models.append(m.id)
+        device_ids, device_models = [], {}
         for k in range(N_DEVICES):
             serial = f"GEN-{k:05d}"
             d = Device(serial=serial, serial_key=serial_key(serial),
-                       model=f"SY-{1000 * (1 + k % N_MODELS)}", manufacturer="bench",
-                       actuator_type="scotch_yoke", description="", rated_torque_nm=7000.0,
-                       max_allowable_torque_nm=7500.0, supply_pressure_bar=6.0,
-                       simulation=None, created_at=now, updated_at=now)
+                       device_model_id=models[k % N_MODELS], created_at=now, updated_at=now)
             s.add(d)
             s.flush()
             device_ids.append(d.id)
+            device_models[d.id] = d.device_model_id
         rng = np.random.default_rng(7)
         jobs = []
         for k in range(N_JOBS):
             strategy = "pressure_limitation" if k % 4 else "flow_control"
             j = Job(name=f"bench job {k:03d}", description="",
                     profile_id=int(rng.choice(profile_ids)),
-                    device_id=int(device_ids[k % N_DEVICES]), strategy=strategy,
+                    device_id=int(device_ids[k % N_DEVICES]),
+                    device_model_id=device_models[int(device_ids[k % N_DEVICES])],
+                    strategy=strategy,
                     sequence=[{"type": "stroke"}], sequence_steps=1, sequence_segments=4,
                     sequence_duration_s=25.0, criteria={}, controller_overrides={},
                     created_at=now, updated_at=now)

@@ -18,8 +18,8 @@ from valverig.criteria import Criteria
 from valverig.db import device_models, devices, jobs, migrate, profiles, rigs
 from valverig.db.models import Device, DeviceModel, Job, Run
 from valverig.db.session import make_engine, make_sessionmaker, transaction
-from valverig.physics.parameters import PositionerParameters, RigParameters
 from valverig.demo import seed
+from valverig.physics.parameters import PositionerParameters, RigParameters
 from valverig.physics.profiles import builtin_profile
 from valverig.physics.sequence import default_sequence
 from valverig.services import run_queue

@@ -12,22 +12,30 @@ const DEFAULT_CRITERIA = { torque_rms_error_pct: { max: 5, marginal_above: 4 }, 
 
 export async function jobsPage(ctx) {
   const retired = ctx.query.get("retired") === "1";
-  const [jobs, profiles, devices] = await Promise.all([all("/jobs", { include_retired: retired }), all("/profiles", { include_retired: true }), all("/devices", { include_retired: true })]);
+  const [jobs, profiles, devices, models] = await Promise.all([all("/jobs", { include_retired: retired }), all("/profiles", { include_retired: true }), all("/devices", { include_retired: true }), all("/device-models", { include_retired: true })]);
   if (!ctx.alive()) return;
   const pn = Object.fromEntries(profiles.map((p) => [p.id, `${p.name} v${p.version}`]));
-  const dn = Object.fromEntries(devices.map((d) => [d.id, d.serial]));
+  const serials = Object.fromEntries(devices.map((d) => [d.id, d.serial]));
+  const mn = Object.fromEntries(models.map((m) => [m.id, m.model]));
+  // a job tests a device model; the unit it pins, if any, in brackets
+  const dn = (j) => `${mn[j.device_model_id] || `model ${j.device_model_id}`}${j.device_id != null ? ` (${serials[j.device_id] || j.device_id})` : ""}`;
   put(ctx.main, h("h1", {}, "Jobs"),
     h("div", { class: "actions" }, can("technician") ? h("a", { class: "button", href: "/jobs/new", id: "new-job" }, "New job") : null,
       h("a", { href: `/jobs${qs({ retired: retired ? "" : "1" })}` }, retired ? "hide retired" : "show retired")),
     table(["name", "profile", "device", "strategy", "duration", "criteria"], jobs.map((j) => h("tr", {},
-      h("td", {}, h("a", { href: `/jobs/${j.id}` }, j.name), j.retired ? " (retired)" : ""), h("td", {}, pn[j.profile_id] || j.profile_id), h("td", {}, dn[j.device_id] || j.device_id),
+      h("td", {}, h("a", { href: `/jobs/${j.id}` }, j.name), j.retired ? " (retired)" : ""), h("td", {}, pn[j.profile_id] || j.profile_id), h("td", {}, dn(j)),
       h("td", {}, j.strategy), h("td", {}, fmtDuration(j.sequence_duration_s)), h("td", {}, j.criteria_text.join("; ")))), { id: "jobs" }));
 }
 
 export async function jobPage(ctx) {
   const [job, rigs] = await Promise.all([api(`/jobs/${ctx.params[0]}`), all("/rigs")]);
-  const [profile, device] = await Promise.all([api(`/profiles/${job.profile_id}`).catch(() => null), api(`/devices/${job.device_id}`).catch(() => null)]);
+  const [profile, device, model] = await Promise.all([api(`/profiles/${job.profile_id}`).catch(() => null),
+    job.device_id != null ? api(`/devices/${job.device_id}`).catch(() => null) : null, api(`/device-models/${job.device_model_id}`).catch(() => null)]);
   if (!ctx.alive()) return;
+  // the unit under test: the job's pinned unit unless a serial is typed (required without one)
+  const serialIn = h("input", { id: "run-serial", name: "serial", placeholder: device ? `${device.serial} (the job's unit)` : "serial of the unit under test", style: "min-width:14em" });
+  const unitText = () => serialIn.value.trim() || (device ? device.serial : "(no serial given)");
+  const modelText = model ? model.model : `device model ${job.device_model_id}`;
   const rigSel = select("rig", rigs.map((r) => [r.name, `${r.name} (${r.status})`]), rigs.find((r) => r.status === "idle")?.name, { id: "run-rig" });
   const start = h("button", { id: "start-run", onclick: startRun }, "Start run");
   const robust = h("button", { class: "secondary", id: "check-robustness", onclick: checkRobustness, title: "a robustness campaign (Tables IV and V) for this job's profile and device" }, "Check robustness first");
@@ -57,13 +65,15 @@ export async function jobPage(ctx) {
   }
   rigSel.addEventListener("change", loadChecks);
   put(ctx.main, h("h1", {}, `Job: ${job.name}`), job.description ? h("p", {}, job.description) : null,
-    can("technician") ? h("div", { class: "card actions", id: "start-card" }, h("label", { for: "run-rig" }, "Rig"), rigSel, start,
+    can("technician") ? h("div", { class: "card actions", id: "start-card" }, h("label", { for: "run-rig" }, "Rig"), rigSel,
+      h("label", { for: "run-serial" }, "Serial"), serialIn, start,
       robust, h("a", { class: "button secondary", href: `/jobs/${job.id}/edit`, id: "edit-job" }, "Edit"),
       h("button", { class: "secondary", onclick: retire }, job.retired ? "Restore" : "Retire")) : null,
     can("technician") ? override : null, checksEl,
     h("div", { class: "card" }, dl([
       ["profile", profile ? h("a", { href: `/profiles/${profile.id}` }, `${profile.name} v${profile.version}`) : String(job.profile_id)],
-      ["device", device ? h("a", { href: `/devices/${device.id}` }, `${device.serial} (${device.model})`) : String(job.device_id)],
+      ["device model", h("span", {}, modelText, " (", h("a", { href: `/devices${qs({ model: job.device_model_id })}` }, "units"), ")")],
+      ["device", device ? h("a", { href: `/devices/${device.id}` }, `${device.serial} (${device.model})`) : "none pinned: a run names its serial"],
       ["strategy", job.strategy], ["duration", fmtDuration(job.sequence_duration_s)], ["safety factor", String(job.safety_factor)], ["revision", String(job.revision)],
       ["criteria", h("ul", {}, job.criteria_text.map((t) => h("li", {}, t)))],
     ])),
@@ -79,11 +89,12 @@ export async function jobPage(ctx) {
       body: [h("p", {}, h("strong", {}, "The hydraulics will be pressurised and the valve will move."),
         " Make sure the guard door is closed and nobody is at the rig."),
       dl([["job", job.name], ["profile", profile ? `${profile.name} v${profile.version}` : String(job.profile_id)],
-        ["device", device ? `${device.serial} (${device.model})` : String(job.device_id)], ["rig", `${rigSel.value}${rig ? ` (${rig.status}${rig.simulated ? ", simulated" : ""})` : ""}`],
+        ["device", `${unitText()} (${modelText})`], ["rig", `${rigSel.value}${rig ? ` (${rig.status}${rig.simulated ? ", simulated" : ""})` : ""}`],
         ["duration", fmtDuration(job.sequence_duration_s)]])] });
     if (!sure) { start.disabled = false; return; }
     try {
       const body = { rig: rigSel.value };
+      if (serialIn.value.trim()) body.serial = serialIn.value.trim();
       if (refused.length && override.querySelector("#override-check").checked) {
         body.override_sizing = refused.includes("sizing");
         body.override_stability = refused.includes("stability");
@@ -107,13 +118,17 @@ export async function jobPage(ctx) {
 
 export async function jobFormPage(ctx) {
   if (!can("technician")) { put(ctx.main, h("p", {}, "Your role cannot create or edit jobs.")); return; }
-  const [job, profiles, devices] = await Promise.all([ctx.params[0] ? api(`/jobs/${ctx.params[0]}`) : null, all("/profiles", { latest: true }), all("/devices")]);
+  const [job, profiles, devices, models] = await Promise.all([ctx.params[0] ? api(`/jobs/${ctx.params[0]}`) : null, all("/profiles", { latest: true }), all("/devices"), all("/device-models")]);
   if (!ctx.alive()) return;
   const pid = job?.profile_id ?? (Number(ctx.query.get("profile")) || profiles[0]?.id);
+  // a job tests a device model and may pin one of its units (a new job: the first unit)
+  const unit0 = job ? job.device_id : devices[0]?.id;
+  const model0 = job?.device_model_id ?? devices[0]?.device_model_id ?? models[0]?.id;
   const form = h("form", { class: "grid card", id: "job-form" },
     field("Name", input("name", job?.name, { required: true })),
     field("Profile", select("profile_id", profiles.map((p) => [p.id, `${p.name} v${p.version}`]), pid)),
-    field("Device", select("device_id", devices.map((d) => [d.id, `${d.serial} (${d.model})`]), job?.device_id)),
+    field("Device model", select("device_model_id", models.map((m) => [m.id, `${m.model} (${m.manufacturer})`]), model0)),
+    field("Pinned unit", select("device_id", [["", "none: each run names its serial"], ...devices.map((d) => [d.id, `${d.serial} (${d.model})`])], unit0 ?? ""), "the unit a run tests when it is started without a serial"),
     field("Strategy", select("strategy", STRATEGIES, job?.strategy ?? "pressure_limitation")),
     field("Description", textarea("description", job?.description, { style: "min-height:50px" })),
     field("Sequence (JSON list of steps)", textarea("sequence", JSON.stringify(job?.sequence ?? DEFAULT_SEQUENCE, null, 2)), "hold {duration_s}, ramp {target_deg, speed_deg_s}, stroke {speed_deg_s?, start_hold_s?, open_hold_s?}, cycles {count, dwell_s, steps?}, step {target_deg, settle_s}, step_series {positions_deg, step_sizes_pct, directions, settle_s}, ramp_loop {from_deg, to_deg, speed_deg_s}"),
@@ -127,6 +142,11 @@ export async function jobFormPage(ctx) {
   form.querySelector("#sequence-tools").append(templateButtons(form.sequence, refresh), preview.el);
   form.sequence.addEventListener("input", refresh);
   form.profile_id.addEventListener("change", refresh);
+  // a unit of another model cannot be pinned: choosing a model drops such a unit
+  form.device_model_id.addEventListener("change", () => {
+    const d = devices.find((x) => String(x.id) === form.device_id.value);
+    if (d && String(d.device_model_id) !== form.device_model_id.value) form.device_id.value = "";
+  });
   ctx.onCleanup(preview.destroy);
   refresh();
   form.addEventListener("submit", async (e) => {
@@ -134,7 +154,8 @@ export async function jobFormPage(ctx) {
     // every problem at once: all the JSON fields that do not parse (nothing is sent then),
     // else everything the API refuses, each at its field with the line of the JSON
     const { values, errors } = parseJsonFields(form, ["sequence", "criteria", "controller_overrides"]);
-    const body = { name: form.name.value, description: form.description.value, profile_id: Number(form.profile_id.value), device_id: Number(form.device_id.value),
+    const body = { name: form.name.value, description: form.description.value, profile_id: Number(form.profile_id.value),
+      device_model_id: Number(form.device_model_id.value), device_id: form.device_id.value ? Number(form.device_id.value) : null,
       strategy: form.strategy.value, safety_factor: Number(form.safety_factor.value) };
     for (const [k, v] of Object.entries(values)) body[k] = v;
     const locate = (f, rest, d) => jsonLocate(form, f, rest, d);
