@@ -69,6 +69,14 @@ def test_a_unit_reads_its_models_type_fields(client):
     assert [u["serial"] for u in listed["items"]] == ["RP9-001"]
     d = _only(client.post(D, json={"serial": "X-1", "device_model_id": 424242}), 422)
     assert d["loc"] == ["body", "device_model_id"] and "does not exist" in d["msg"]
+    # a unit moves to another model by PUT with its id; If-Match the unit's revision
+    other = client.post(M, json=model_body(model="RP-10")).json()
+    r = client.put(f"{D}/{unit['id']}", json={"serial": "RP9-001", "device_model_id": other["id"]},
+                   headers={"If-Match": '"1"'})
+    assert r.status_code == 200, r.text
+    assert (r.json()["device_model_id"], r.json()["model"], r.json()["revision"]) == (
+        other["id"], "RP-10", 2)
+    assert client.get(f"{M}/{m['id']}").json()["units"] == 0
 
 
 def test_a_device_posted_with_type_fields_gets_a_model_that_has_them(client):
