@@ -8,7 +8,7 @@ import { navigate } from "../router.js";
 import { select, input, field } from "../ui.js";
 import { isoToWall, wallToIso, timeZone } from "../time.js";
 
-const FILTERS = ["verdict", "status", "device", "profile", "job", "rig", "since", "until"];
+const FILTERS = ["verdict", "status", "device", "serial", "lot", "profile", "job", "rig", "since", "until"];
 const PAGE = 25;
 
 export async function archivePage(ctx) {
@@ -28,6 +28,8 @@ export async function archivePage(ctx) {
     field("Verdict", select("verdict", [["", "any"], ["pass", "pass"], ["marginal", "marginal"], ["fail", "fail"]], params.verdict)),
     field("Status", select("status", [["", "any"], ...["queued", "running", "finished", "aborted", "cancelled"].map((s) => [s, s])], params.status)),
     field("Device", select("device", [["", "any"], ...devices.map((d) => [d.id, d.serial])], params.device)),
+    field("Serial", input("serial", params.serial, { maxlength: 100 }), "starts with"),
+    field("Lot", input("lot", params.lot, { type: "number", min: 1 })),
     field("Profile", select("profile", [["", "any"], ...profiles.map((p) => [p.id, `${p.name} v${p.version}`])], params.profile)),
     field("Job", select("job", [["", "any"], ...jobs.map((j) => [j.id, j.name])], params.job)),
     field("Rig", select("rig", [["", "any"], ...rigs.map((r) => [r.name, r.name])], params.rig)),
@@ -59,7 +61,7 @@ export async function archivePage(ctx) {
     return h("tr", { dataset: { run: r.id } },
       h("td", {}, h("a", { href: `/runs/${r.id}` }, `run ${r.id}`)), h("td", {}, badge(r.status)),
       h("td", {}, r.verdict ? badge(r.verdict) : h("span", { class: "muted" }, judged ? "no criteria" : "not judged")),
-      h("td", {}, d ? d.serial : r.device_id), h("td", {}, p ? `${p.name} v${p.version}` : r.profile_id), h("td", {}, j ? j.name : r.job_id), h("td", {}, r.rig),
+      h("td", {}, r.serial ?? (d ? d.serial : r.device_id)), h("td", {}, p ? `${p.name} v${p.version}` : r.profile_id), h("td", {}, j ? j.name : r.job_id), h("td", {}, r.rig),
       h("td", {}, r.operator || "–"), h("td", { class: "time" }, fmtTime(r.queued_at)), h("td", { class: "time" }, fmtTime(r.started_at)),
       h("td", { class: "time" }, fmtTime(r.finished_at)),
       h("td", { class: "num", title: judged ? null : "not judged: the run did not finish" }, judged ? fmtNum(r.metrics?.torque_rms_error_pct) : "–"));
