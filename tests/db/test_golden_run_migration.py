@@ -23,9 +23,10 @@ def _columns(engine, table: str) -> set[str]:
 def test_0012_adds_and_drops_the_golden_run_of_jobs_with_runs_stored(empty_url):
     engine = make_engine(empty_url)
     try:
-        migrate.upgrade(engine, "0010")
-        assert "golden_run_id" not in _columns(engine, "jobs")
-        command.upgrade(migrate.alembic_config(engine), "0012")
+        # the data is made at head (the ORM is today's), then the schema goes back before
+        # 0012 and forth again
+        migrate.upgrade(engine)
+        assert "golden_run_id" in _columns(engine, "jobs")
         factory = make_sessionmaker(engine)
         with transaction(factory) as s:
             seed(s)
@@ -48,7 +49,7 @@ def test_0012_adds_and_drops_the_golden_run_of_jobs_with_runs_stored(empty_url):
                 s.execute(update(Job).where(Job.id == other).values(golden_run_id=run_id))
         with engine.connect() as conn:
             before = conn.execute(text("SELECT id, name, revision FROM jobs ORDER BY id")).all()
-        command.downgrade(migrate.alembic_config(engine), "0010")
+        command.downgrade(migrate.alembic_config(engine), "0011")
         assert "golden_run_id" not in _columns(engine, "jobs")
         with engine.connect() as conn:
             assert conn.execute(text("SELECT id, name, revision FROM jobs ORDER BY id")

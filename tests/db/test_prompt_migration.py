@@ -32,7 +32,7 @@ def test_0013_admits_waiting_runs_and_its_downgrade_aborts_them(empty_url):
             job = s.scalars(select(Job)).first()
             a, b = (run_queue.queue(s, job_id=job.id, rig_name=None,
                                     control_rate_hz=500.0).id for _ in range(2))
-        command.downgrade(migrate.alembic_config(engine), "0010")
+        command.downgrade(migrate.alembic_config(engine), "0012")
         # before 0013 the status is refused (PostgreSQL: too long for the column already),
         # the runs kept
         with pytest.raises((IntegrityError, DataError)), engine.begin() as conn:
@@ -48,7 +48,7 @@ def test_0013_admits_waiting_runs_and_its_downgrade_aborts_them(empty_url):
         assert _status(engine, b) == ("queued", None)
         with pytest.raises(IntegrityError), engine.begin() as conn:
             conn.execute(text("UPDATE runs SET status = 'exploded' WHERE id = :i"), {"i": b})
-        command.downgrade(migrate.alembic_config(engine), "0010")
+        command.downgrade(migrate.alembic_config(engine), "0012")
         assert _status(engine, a) == ("aborted", "schema downgraded while the run waited for "
                                       "the operator")
         assert _status(engine, b) == ("queued", None)

@@ -28,6 +28,7 @@ from valverig.api.security import require
 from valverig.criteria import known_metrics
 from valverig.db import golden as golden_db
 from valverig.db import runs as svc
+from valverig.db.devices import serial_problem
 from valverig.db.errors import InvalidError
 from valverig.db.models import Run
 from valverig.errors import Issue
@@ -51,6 +52,8 @@ def _prompt(row: Run) -> dict | None:
 
 def _summary_dict(row: Run, golden: bool) -> dict:
     return {**{k: getattr(row, k) for k in _FIELDS}, "rig": row.rig.name, "golden": golden,
+            "serial": row.device.serial, "device_model_id": row.device.device_model_id,
+            "lot_id": row.lot_id,
             "verdict_label": verdict_label(row.verdict, row.validity, row.validity_reasons),
             "prompt": _prompt(row)}
 
@@ -155,7 +158,12 @@ def archive_filter(
     validity: Annotated[list[str] | None, Query(description="valid, degraded, invalid, "
                         "unjudged (recorded before validity was judged); repeatable or "
                         "comma-separated")] = None,
-    device: Annotated[int | None, Query(ge=1, le=MAX_ID, description="device id")] = None,
+    device: Annotated[int | None, Query(ge=1, le=MAX_ID, description="device (unit) id")] = None,
+    serial: Annotated[str | None, Query(min_length=1, max_length=100, description="the "
+                      "unit's serial starts with this (compared ignoring case and Unicode "
+                      "compatibility forms)")] = None,
+    lot: Annotated[int | None, Query(ge=1, le=MAX_ID, description="lot id")] = None,
+    lot_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="= lot")] = None,
     profile: Annotated[int | None, Query(ge=1, le=MAX_ID, description="profile version id")] = None,
     profile_name: Annotated[str | None, Query(description="all versions of a profile")] = None,
     job: Annotated[int | None, Query(ge=1, le=MAX_ID, description="job id")] = None,
@@ -165,11 +173,19 @@ def archive_filter(
 ) -> svc.RunFilter:
     """The archive's filters (GET /runs and GET /runs.csv)."""
     check_time_range(since, until)
+    if lot is not None and lot_id is not None and lot != lot_id:
+        raise InvalidError([Issue(("lot_id",), f"lot_id ({lot_id}) and lot ({lot}) name two "
+                                  "lots: give one")], where="query")
+    if serial is not None:
+        problem = serial_problem(serial.strip())
+        if problem:
+            raise InvalidError([Issue(("serial",), problem)], where="query")
     return svc.RunFilter(status=_split(status, "status", RunStatus),
                          verdict=_split(verdict, "verdict", Verdict),
                          validity=_split(validity, "validity", ValidityFilter), device=device,
                          profile=profile, profile_name=profile_name, job=job, rig=rig,
-                         since=since, until=until)
+                         since=since, until=until, serial=serial,
+                         lot=lot if lot is not None else lot_id)
 
 
 ArchiveFilter = Annotated[svc.RunFilter, Depends(archive_filter)]

@@ -1,7 +1,7 @@
 """jobs.golden_run_id: the job's golden run
 
 Revision ID: 0012
-Revises: 0010
+Revises: 0011
 Create Date: 2026-12-25
 
 A released migration is never edited: change the schema with a new one.
@@ -27,7 +27,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision: str = "0012"
-down_revision: str | None = "0010"
+down_revision: str | None = "0011"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
