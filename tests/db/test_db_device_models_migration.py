@@ -15,7 +15,7 @@ from alembic import command
 from sqlalchemy import MetaData, Table, func, insert, inspect, select, text
 
 from valverig.criteria import Criteria
-from valverig.db import device_models, devices, jobs, migrate, profiles, rigs
+from valverig.db import device_models, devices, jobs, migrate, profiles
 from valverig.db.models import Device, DeviceModel, Job, Run
 from valverig.db.session import make_engine, make_sessionmaker, transaction
 from valverig.demo import seed
@@ -59,12 +59,16 @@ def _build_at_0010(engine) -> dict[int, dict]:
     today's models), devices, jobs and runs written through the tables as 0010 has them."""
     migrate.upgrade(engine, BEFORE)
     with transaction(make_sessionmaker(engine)) as s:
-        rigs.put(s, "sim-1", simulated=True, parameters=RigParameters(), description="")
         profile_id = profiles.create(s, profile=builtin_profile("paper-nominal"),
                                      source="builtin").id
-        rig_id = rigs.get_by_name(s, "sim-1").id
     meta = MetaData()
-    t = {n: Table(n, meta, autoload_with=engine) for n in ("devices", "jobs", "runs")}
+    t = {n: Table(n, meta, autoload_with=engine) for n in ("devices", "jobs", "runs", "rigs")}
+    # the rig through its table as 0010 has it too (later revisions add columns to rigs)
+    with engine.begin() as conn:
+        rig_id = conn.execute(insert(t["rigs"]).values(
+            name="sim-1", description="", simulated=True,
+            parameters=RigParameters().model_dump(mode="json"), status="offline", revision=1,
+            created_at=NOW, updated_at=NOW).returning(t["rigs"].c.id)).scalar_one()
     assert {"model", "rated_torque_nm", "simulation"} <= set(t["devices"].c.keys())
     snaps = {}
     with engine.begin() as conn:
@@ -91,7 +95,7 @@ def _build_at_0010(engine) -> dict[int, dict]:
                 operator="tech", software_version="0.1.0", expected_duration_s=25.0,
                 metrics={"torque_rms_error_pct": 1.0}, snapshot=snaps[run_id]))
         if engine.dialect.name == "postgresql":  # explicit ids: move the sequences past them
-            for name in t:
+            for name in ("devices", "jobs", "runs"):
                 conn.execute(text(f"SELECT setval(pg_get_serial_sequence('{name}', 'id'), "
                                   f"(SELECT MAX(id) FROM {name}))"))
     return snaps
@@ -178,8 +182,9 @@ def test_a_job_of_a_model_without_units_refuses_the_downgrade(empty_url):
                         device_model_id=m.id, strategy="flow_control",
                         sequence=default_sequence(), criteria=Criteria(),
                         controller_overrides={})
+        command.downgrade(migrate.alembic_config(engine), "0011")  # the later ones go
         with pytest.raises(RuntimeError, match="without a unit"):
             command.downgrade(migrate.alembic_config(engine), BEFORE)
-        assert migrate.current_revision(engine) == migrate.head_revision()
+        assert migrate.current_revision(engine) == "0011"  # 0011's downgrade refused
     finally:
         engine.dispose()
