@@ -27,7 +27,8 @@ PUBLIC_OPERATIONS = {("POST", "/api/v1/auth/token"), ("POST", "/api/v1/auth/sess
 SELF_SERVICE_WRITES = {("POST", "/api/v1/tokens"), ("DELETE", "/api/v1/tokens/{token_id}"),
                        ("DELETE", "/api/v1/auth/session")}
 # whatever is added under these later is for admins only
-ADMIN_PREFIXES = ("/api/v1/users", "/api/v1/audit")
+# webhooks: their secrets and the hosts they reach are an admin's (issue 21)
+ADMIN_PREFIXES = ("/api/v1/users", "/api/v1/audit", "/api/v1/webhooks")
 ADMIN_OPERATIONS = {("PUT", "/api/v1/rigs/{name}")}
 # public writes that authenticate the user themselves and write their audit row themselves
 SELF_AUDITED = {("POST", "/api/v1/auth/token"), ("POST", "/api/v1/auth/session")}
