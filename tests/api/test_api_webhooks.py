@@ -128,6 +128,38 @@ def test_a_finished_run_is_posted_signed_and_the_delivery_recorded(hooked, db):
         rx.close()
 
 
+def test_a_lot_is_sent_when_its_last_run_has_ended(hooked, db):
+    rx = Receiver([200])
+    try:
+        _hook(hooked, rx.url, ["lot.finished"])
+        job = hooked.get("/api/v1/jobs").json()["items"][0]
+        r = hooked.post(f"/api/v1/jobs/{job['id']}/lots", json={"serials": ["L-1", "L-2"],
+                                                                  "name": "morning lot"})
+        assert r.status_code == 201, r.text
+        lot = r.json()
+        first, second = (run["id"] for run in lot["runs"])
+        now = utcnow()
+        with transaction(db.sessionmaker) as s:
+            s.execute(update(Run).where(Run.id == first).values(
+                status="finished", verdict="pass", started_at=now, finished_at=now))
+        time.sleep(2.5)  # two dispatcher passes: one run of two ended, no event yet
+        assert rx.got == []
+        with transaction(db.sessionmaker) as s:
+            s.execute(update(Run).where(Run.id == second).values(
+                status="finished", verdict="fail", started_at=now, finished_at=utcnow()))
+        wait_for(lambda: rx.got, 30, "the lot's delivery")
+        headers, body = rx.got[0]
+        _verify(headers, body)
+        msg = json.loads(body)
+        assert msg["event"] == "lot.finished"
+        assert msg["data"]["id"] == lot["id"] and msg["data"]["name"] == "morning lot"
+        assert msg["data"]["counts"] == {"pass": 1, "marginal": 0, "fail": 1,
+                                         "no_verdict": 0, "pending": 0}
+        assert msg["data"]["yield_pct"] == 50.0
+    finally:
+        rx.close()
+
+
 def test_a_receiver_that_answers_500_is_retried_and_the_log_says_so(hooked, db):
     rx = Receiver([500, 500, 200])
     try:

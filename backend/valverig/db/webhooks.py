@@ -11,13 +11,24 @@ from __future__ import annotations
 from datetime import datetime, timedelta
 from typing import Any
 
-from sqlalchemy import func, select, update
+from sqlalchemy import case, func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from ..errors import Issue
+from . import lots
 from .errors import NotFoundError
-from .models import Campaign, Device, Rig, Run, Webhook, WebhookDelivery
+from .models import (
+    TERMINAL_STATUSES,
+    Campaign,
+    Device,
+    Lot,
+    LotRun,
+    Rig,
+    Run,
+    Webhook,
+    WebhookDelivery,
+)
 
 RUN_EVENTS = {"finished": "run.finished", "aborted": "run.aborted",
               "cancelled": "run.cancelled"}
@@ -113,6 +124,24 @@ def _ended(session: Session, since: datetime, until: datetime
           .order_by(Campaign.finished_at, Campaign.id).limit(SCAN_BATCH))
     for c in session.scalars(q2):
         out.append(("campaign.finished", c.id, c.finished_at, _campaign_payload(c)))
+    # a lot has ended when each of its runs has; it ended when the last one did
+    ended_at = func.max(Run.finished_at)
+    q3 = (select(LotRun.lot_id, ended_at).join(Run, Run.id == LotRun.run_id)
+          .group_by(LotRun.lot_id)
+          .having(func.sum(case((Run.status.in_(TERMINAL_STATUSES), 0), else_=1)) == 0,
+                  ended_at >= since, ended_at <= until)
+          .order_by(ended_at, LotRun.lot_id).limit(SCAN_BATCH))
+    found = list(session.execute(q3))
+    counts = lots.counts(session, [i for i, _ in found]) if found else {}
+    by_id = {lot.id: lot for lot in session.scalars(
+        select(Lot).where(Lot.id.in_([i for i, _ in found] or [-1])))}
+    for lot_id, when in found:
+        lot = by_id[lot_id]
+        c = counts.get(lot.id, lots.Counts())
+        out.append(("lot.finished", lot.id, when, {
+            "id": lot.id, "name": lot.name, "job_id": lot.job_id, "rig": lot.rig.name,
+            "size": lot.size, "counts": c.as_dict(), "yield_pct": c.yield_pct,
+            "path": f"/lots/{lot.id}"}))
     return out
 
 
