@@ -120,10 +120,33 @@ def test_a_failing_job_exits_1_and_junit_says_which_criterion_failed(lab, tmp_pa
     assert "limit max 1e-06" in failure.get("message")
 
 
-def test_without_wait_it_queues_and_says_where(lab):
-    out = _run(lab, "--server", lab.app.base, "--job", str(lab.passing))
+def test_without_wait_it_queues_the_named_unit_and_says_where(lab):
+    out = _run(lab, "--server", lab.app.base, "--job", str(lab.passing), "--serial",
+               "SN-Q-1")
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith("QUEUED run ") and "/runs/" in out.stdout
+    run = lab.admin.get(f"/runs/{int(out.stdout.split()[2])}").json()
+    assert run["serial"] == "SN-Q-1"  # registered on the fly, a unit of the job's model
+
+
+def test_the_client_queues_a_lot_follows_it_and_reads_each_units_history(lab, tmp_path):
+    from valverig.client import Client
+
+    with Client(lab.app.base, lab.token) as api:
+        assert api.job(lab.passing).name == "short ramps"
+        assert lab.passing in [j.id for j in api.jobs(limit=500)]
+        lot = api.queue_lot(lab.passing, ["CL-1", "CL-2"], name="client lot")
+        assert [r.serial for r in lot.runs] == ["CL-1", "CL-2"]
+        ends = [api.wait(r.id, timeout_s=300) for r in lot.runs]
+        assert [(e.status, e.verdict) for e in ends] == [("finished", "pass")] * 2
+        got = api.lot(lot.id)
+        assert got.counts.pass_ == 2 and got.yield_pct == 100.0
+        assert lot.id in [x.id for x in api.lots()]
+        unit = api.device(ends[0].device_id)
+        assert unit.serial == "CL-1" and [r.id for r in unit.runs.items] == [ends[0].id]
+        assert [r.id for r in api.runs(lot=lot.id, sort="id")] == [e.id for e in ends]
+        files = api.download(ends[1].id, tmp_path)
+        assert {p.name for p in files} >= {f"run-{ends[1].id}-trace.csv"}
 
 
 def test_a_run_not_ended_in_time_exits_3_and_goes_on(lab):

@@ -24,6 +24,10 @@ from pathlib import Path
 
 import httpx
 
+from valverig.worker.supervisor import _pdeathsig
+
+die_with_parent = _pdeathsig()
+
 ADMIN_PASSWORD = "served-admin-password"
 
 
@@ -117,8 +121,10 @@ def launch(tmp_path: Path, *, database_url: str | None = None, worker: bool = Fa
         argv.append("--no-worker")
     log_path = tmp_path / f"{log_name or f'serve-{port}'}.log"
     with log_path.open("ab") as log:
+        # a test run killed before its teardown leaves no service behind (its workers die
+        # with it as they do with any serve)
         proc = subprocess.Popen(argv, env=full_env, stdout=log, stderr=subprocess.STDOUT,
-                                start_new_session=True)
+                                start_new_session=True, preexec_fn=die_with_parent)
     served = Served(proc, port, url, log_path)
     try:
         wait_healthy(served.api, proc, log_path)

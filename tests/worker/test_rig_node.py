@@ -31,6 +31,7 @@ import numpy as np
 import pytest
 from sqlalchemy import select
 
+from helpers.served import die_with_parent
 from helpers.waiting import wait_for
 from valverig.bus.codec import Codec, Command, Mode, Status
 from valverig.bus.factory import open_bus
@@ -61,7 +62,7 @@ class Bench:
     def start(self, name: str, *args: str) -> subprocess.Popen[bytes]:
         log = (self.tmp / f"{name}.log").open("ab")
         p = subprocess.Popen([sys.executable, "-m", "valverig.cli", *args], env=self.env(),
-                             stdout=log, stderr=subprocess.STDOUT)
+                             stdout=log, stderr=subprocess.STDOUT, preexec_fn=die_with_parent)
         self.procs[name] = p
         return p
 

@@ -21,7 +21,10 @@ from typing import Any
 
 import httpx
 
-from ..api.schemas.runs import RunPublic
+from ..api.schemas.devices import DeviceDetail, DeviceModelPublic, DevicePublic
+from ..api.schemas.jobs import JobListItem, JobPublic
+from ..api.schemas.profiles import ProfilePublic, ProfileSummary
+from ..api.schemas.runs import LotPublic, LotSummary, RunPublic, RunSummary
 
 TERMINAL = ("finished", "aborted", "cancelled")
 RETRY_STATUSES = (429, 503)
@@ -160,23 +163,37 @@ class Client:
     def me(self) -> dict[str, Any]:
         return self.get("/auth/me")
 
-    def profiles(self, **filters: Any) -> list[dict[str, Any]]:
-        return self.get("/profiles", **filters)["items"]
+    def profiles(self, **filters: Any) -> list[ProfileSummary]:
+        return [ProfileSummary.model_validate(x) for x in self.get("/profiles",
+                                                                   **filters)["items"]]
 
-    def devices(self, **filters: Any) -> list[dict[str, Any]]:
-        return self.get("/devices", **filters)["items"]
+    def profile(self, profile_id: int) -> ProfilePublic:
+        return ProfilePublic.model_validate(self.get(f"/profiles/{profile_id}"))
 
-    def jobs(self, **filters: Any) -> list[dict[str, Any]]:
-        return self.get("/jobs", **filters)["items"]
+    def device_models(self, **filters: Any) -> list[DeviceModelPublic]:
+        return [DeviceModelPublic.model_validate(x)
+                for x in self.get("/device-models", **filters)["items"]]
 
-    def job(self, job_id: int) -> dict[str, Any]:
-        return self.get(f"/jobs/{job_id}")
+    def devices(self, **filters: Any) -> list[DevicePublic]:
+        return [DevicePublic.model_validate(x) for x in self.get("/devices", **filters)["items"]]
+
+    def device(self, device_id: int) -> DeviceDetail:
+        """A unit, with its runs (its history)."""
+        return DeviceDetail.model_validate(self.get(f"/devices/{device_id}"))
+
+    def jobs(self, **filters: Any) -> list[JobListItem]:
+        return [JobListItem.model_validate(x) for x in self.get("/jobs", **filters)["items"]]
+
+    def job(self, job_id: int) -> JobPublic:
+        return JobPublic.model_validate(self.get(f"/jobs/{job_id}"))
 
     def run(self, run_id: int) -> RunPublic:
         return RunPublic.model_validate(self.get(f"/runs/{run_id}"))
 
-    def runs(self, **filters: Any) -> list[dict[str, Any]]:
-        return self.get("/runs", **filters)["items"]
+    def runs(self, **filters: Any) -> list[RunSummary]:
+        """The archive's runs (filters as ``GET /runs``: status, verdict, validity, serial,
+        lot, job, ...)."""
+        return [RunSummary.model_validate(x) for x in self.get("/runs", **filters)["items"]]
 
     def queue_run(self, job_id: int, *, serial: str | None = None, rig: str | None = None,
                   **options: Any) -> RunPublic:
@@ -187,13 +204,17 @@ class Client:
         return RunPublic.model_validate(self.post(f"/jobs/{job_id}/runs", body))
 
     def queue_lot(self, job_id: int, serials: list[str], *, rig: str | None = None,
-                  name: str | None = None) -> dict[str, Any]:
+                  name: str | None = None) -> LotPublic:
+        """One run per serial, queued in order (all or nothing)."""
         body = {k: v for k, v in {"serials": serials, "rig": rig, "name": name}.items()
                 if v is not None}
-        return self.post(f"/jobs/{job_id}/lots", body)
+        return LotPublic.model_validate(self.post(f"/jobs/{job_id}/lots", body))
 
-    def lot(self, lot_id: int) -> dict[str, Any]:
-        return self.get(f"/lots/{lot_id}")
+    def lots(self, **filters: Any) -> list[LotSummary]:
+        return [LotSummary.model_validate(x) for x in self.get("/lots", **filters)["items"]]
+
+    def lot(self, lot_id: int) -> LotPublic:
+        return LotPublic.model_validate(self.get(f"/lots/{lot_id}"))
 
     def cancel(self, run_id: int) -> RunPublic:
         return RunPublic.model_validate(self.post(f"/runs/{run_id}/cancel"))
