@@ -166,3 +166,21 @@ def test_four_workers_on_two_rigs_run_each_of_forty_runs_exactly_once(client, db
         spans = sorted((r.started_at, r.finished_at) for r in runs if r.rig_id == rig_id)
         for (_, end), (start, _) in itertools.pairwise(spans):
             assert start >= end
+
+
+@pytest.mark.parametrize("db_kind", ["sqlite"], indirect=True)
+def test_a_worker_that_lost_its_rigs_registration_registers_again_and_serves(client, db,
+                                                                            caplog):
+    """Heartbeats lost to a locked database let the rig's registration run out; the next
+    claim finds the rig not registered to this worker. The worker registers again and runs
+    the queued run; it used to exit with LeaseLostError (and be restarted by serve)."""
+    from valverig.db.models import Rig
+
+    (run_id,) = _queue(client, 1, [{"type": "ramp", "target_deg": 5.0}])
+    w = _worker(db, max_runs=1)
+    with db.sessionmaker() as s, s.begin():
+        s.execute(update(Rig).where(Rig.name == "sim-1").values(worker_id=None,
+                                                                lease_expires_at=None))
+    assert w.serve_forever() == 0
+    assert client.get(f"/api/v1/runs/{run_id}").json()["status"] == "finished"
+    assert "registering the rig again" in caplog.text

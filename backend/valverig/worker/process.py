@@ -289,6 +289,12 @@ class Worker:
                     log.warning("claim: database unavailable (%s)", str(err).splitlines()[0])
                     self.stop.wait(1.0)
                     continue
+                except LeaseLostError as err:
+                    # the rig's registration ran out (heartbeats lost to a locked or absent
+                    # database) or was taken over: register again, or stand by, never exit
+                    log.warning("%s; registering the rig again", err)
+                    self.registered = False
+                    continue
                 if claimed is None:
                     self.stop.wait(self.opts.poll_s)
                     continue
