@@ -142,3 +142,31 @@ def test_queueing_a_lot_needs_a_technician(app, api_tokens, client):
     with make_client(app, api_tokens["technician"]) as tech:
         r = tech.post(f"{J}/{job['id']}/lots", json={"serials": ["T-1"]})
         assert r.status_code == 201 and r.json()["created_by"] == "test-technician"
+
+
+def test_the_archive_and_the_statistics_filter_by_operator(client, db):
+    job = _demo_job(client)
+    lot = client.post(f"{J}/{job['id']}/lots",
+                      json={"serials": ["OP-1", "OP-2", "OP-3"]}).json()
+    ids = [r["id"] for r in lot["runs"]]
+    with db.sessionmaker() as s:
+        for run_id, who in zip(ids, ["alice", "alan", "bob"], strict=True):
+            s.execute(update(Run).where(Run.id == run_id).values(operator=who))
+        s.commit()
+
+    def listed(**params):
+        r = client.get(RUNS, params={"lot": lot["id"], "sort": "id", **params})
+        assert r.status_code == 200, r.text
+        return [x["id"] for x in r.json()["items"]]
+
+    assert listed(operator="alice") == ids[:1]
+    assert listed(operator="al") == []  # exact without the *
+    assert listed(operator="al*") == ids[:2]
+    assert listed(operator="bob") == ids[2:]
+    assert listed(operator="%*") == []  # the prefix is taken literally
+    stats = client.get("/api/v1/stats/runs", params={"lot": lot["id"], "operator": "al*",
+                                                     "group_by": "operator"})
+    assert stats.status_code == 200, stats.text
+    assert sorted(g["group"] for g in stats.json()["items"]) == ["alan", "alice"]
+    d = _only(client.get(RUNS, params={"operator": ""}), 422)
+    assert d["loc"] == ["query", "operator"]

@@ -65,6 +65,16 @@ class RunFilter:
     # the unit's serial starts with this (compared normalised, as serials are)
     serial: str | None = None
     lot: int | None = None
+    # the user who queued the run: exactly, or (a trailing *) the names starting with the rest
+    operator: str | None = None
+
+
+def operator_condition(operator: str, column: Any) -> ColumnElement[bool]:
+    """The runs of ``operator`` (exact), or of the operators starting with it less its
+    trailing ``*``."""
+    if operator.endswith("*"):
+        return column.startswith(operator.rstrip("*"), autoescape=True)
+    return column == operator
 
 
 def unit_conditions(f: RunFilter, device_id: Any, run_id: Any) -> list[ColumnElement[bool]]:
@@ -127,6 +137,8 @@ def list_(session: Session, *, filters: RunFilter, sort: str | None = None, limi
         conds.append(Run.job_id == f.job)
     if f.rig is not None:
         conds.append(Run.rig_id.in_(select(Rig.id).where(Rig.name == f.rig)))
+    if f.operator:
+        conds.append(operator_condition(f.operator, Run.operator))
     if f.since is not None:
         conds.append(Run.queued_at >= f.since)
     if f.until is not None:

@@ -51,7 +51,7 @@ from valverig.errors import Issue
 
 from .errors import InvalidError
 from .models import RUN_STATUSES, VERDICTS, Device, DeviceModel, Job, Profile, Rig, Run, utcnow
-from .runs import RunFilter, unit_conditions
+from .runs import RunFilter, operator_condition, unit_conditions
 
 GroupBy = Literal["device_model", "profile", "job", "rig", "operator", "serial"]
 Bucket = Literal["day", "week", "month"]
@@ -317,6 +317,8 @@ def _conditions(f: RunFilter, r: Any) -> list[ColumnElement[bool]]:
         conds.append(r.c.job_id == f.job)
     if f.rig is not None:
         conds.append(r.c.rig_id.in_(select(Rig.id).where(Rig.name == f.rig)))
+    if f.operator:
+        conds.append(operator_condition(f.operator, r.c.operator))
     if f.serial is not None or f.lot is not None:
         conds.extend(unit_conditions(f, r.c.device_id, r.c.id))
     return conds

@@ -168,6 +168,9 @@ def archive_filter(
     profile_name: Annotated[str | None, Query(description="all versions of a profile")] = None,
     job: Annotated[int | None, Query(ge=1, le=MAX_ID, description="job id")] = None,
     rig: Annotated[str | None, Query(description="rig name")] = None,
+    operator: Annotated[str | None, Query(min_length=1, max_length=200, description="the user "
+                        "who queued the run, exactly; a trailing * matches the names that "
+                        "start with the rest (al* : alice, alan)")] = None,
     since: Annotated[Instant | None, Query(description="queued at or after (ISO 8601)")] = None,
     until: Annotated[Instant | None, Query(description="queued before (ISO 8601)")] = None,
 ) -> svc.RunFilter:
@@ -185,7 +188,8 @@ def archive_filter(
                          validity=_split(validity, "validity", ValidityFilter), device=device,
                          profile=profile, profile_name=profile_name, job=job, rig=rig,
                          since=since, until=until, serial=serial,
-                         lot=lot if lot is not None else lot_id)
+                         lot=lot if lot is not None else lot_id,
+                         operator=operator.strip() if operator is not None else None)
 
 
 ArchiveFilter = Annotated[svc.RunFilter, Depends(archive_filter)]
