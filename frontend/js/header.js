@@ -7,7 +7,7 @@ import { session } from "./ui.js";
 import { timeZone, setTimeZone, zoneChoices, browserZone } from "./time.js";
 
 const NAV = [["/", "rigs", "Rigs & live"], ["/archive", "archive", "Archive"], ["/overview", "overview", "Overview"],
-  ["/profiles", "profiles", "Profiles"], ["/devices", "devices", "Devices"], ["/jobs", "jobs", "Jobs"], ["/campaigns", "campaigns", "Campaigns"]];
+  ["/profiles", "profiles", "Profiles"], ["/devices", "devices", "Devices"], ["/jobs", "jobs", "Jobs"], ["/lots", "lots", "Lots"], ["/campaigns", "campaigns", "Campaigns"]];
 
 export function renderHeader() {
   const nav = clear(document.getElementById("nav"));

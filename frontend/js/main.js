@@ -14,6 +14,7 @@ import { devicesPage, deviceFormPage } from "./pages/devices.js";
 import { unitPage } from "./pages/unit.js";
 import { jobsPage, jobPage, jobFormPage } from "./pages/jobs.js";
 import { campaignsPage, campaignPage } from "./pages/campaigns.js";
+import { lotsPage, lotPage } from "./pages/lots.js";
 
 function requireSignIn(page) {
   return async (ctx) => {
@@ -53,6 +54,8 @@ route(/^\/jobs$/, requireSignIn(jobsPage), { section: "jobs" });
 route(/^\/jobs\/new$/, requireSignIn(jobFormPage), { section: "jobs" });
 route(/^\/jobs\/(\d+)$/, requireSignIn(jobPage), { section: "jobs" });
 route(/^\/jobs\/(\d+)\/edit$/, requireSignIn(jobFormPage), { section: "jobs" });
+route(/^\/lots$/, requireSignIn(lotsPage), { section: "lots" });
+route(/^\/lots\/(\d+)$/, requireSignIn(lotPage), { section: "lots" });
 route(/^\/campaigns$/, requireSignIn(campaignsPage), { section: "campaigns" });
 route(/^\/campaigns\/(\d+)$/, requireSignIn(campaignPage), { section: "campaigns" });
 

@@ -8,7 +8,7 @@ import { navigate } from "../router.js";
 import { select, input, field } from "../ui.js";
 import { isoToWall, wallToIso, timeZone } from "../time.js";
 
-const FILTERS = ["verdict", "validity", "status", "device", "serial", "lot", "profile", "job", "rig", "since", "until"];
+const FILTERS = ["verdict", "validity", "status", "device", "serial", "lot", "operator", "profile", "job", "rig", "since", "until"];
 const PAGE = 25;
 
 export async function archivePage(ctx) {
@@ -30,7 +30,8 @@ export async function archivePage(ctx) {
     field("Status", select("status", [["", "any"], ...["queued", "running", "waiting_for_operator", "finished", "aborted", "cancelled"].map((s) => [s, s])], params.status)),
     field("Device", select("device", [["", "any"], ...devices.map((d) => [d.id, d.serial])], params.device)),
     field("Serial", input("serial", params.serial, { maxlength: 100 }), "starts with"),
-    field("Lot", input("lot", params.lot, { type: "number", min: 1 })),
+    field("Lot", input("lot", params.lot, { type: "number", min: 1 }), "id"),
+    field("Operator", input("operator", params.operator, { maxlength: 200 }), "exactly; al* for names starting al"),
     field("Profile", select("profile", [["", "any"], ...profiles.map((p) => [p.id, `${p.name} v${p.version}`])], params.profile)),
     field("Job", select("job", [["", "any"], ...jobs.map((j) => [j.id, j.name])], params.job)),
     field("Rig", select("rig", [["", "any"], ...rigs.map((r) => [r.name, r.name])], params.rig)),
@@ -64,7 +65,9 @@ export async function archivePage(ctx) {
       h("td", {}, r.verdict ? badge(r.verdict) : h("span", { class: "muted" }, judged ? "no criteria" : "not judged"),
         r.verdict && (r.validity === "degraded" || r.validity === "invalid")
           ? h("span", { class: `validity ${r.validity}`, title: (r.validity_reasons || []).join("; ") }, ` ${r.validity}`) : null),
-      h("td", {}, r.serial ?? (d ? d.serial : r.device_id)), h("td", {}, p ? `${p.name} v${p.version}` : r.profile_id), h("td", {}, j ? j.name : r.job_id), h("td", {}, r.rig),
+      h("td", {}, h("a", { href: `/devices/${r.device_id}/history`, class: "serial" }, r.serial ?? (d ? d.serial : String(r.device_id))),
+        r.lot_id != null ? [" ", h("a", { href: `/lots/${r.lot_id}`, class: "lot-link", title: `the lot this run belongs to` }, `lot ${r.lot_id}`)] : null),
+      h("td", {}, p ? `${p.name} v${p.version}` : r.profile_id), h("td", {}, j ? j.name : r.job_id), h("td", {}, r.rig),
       h("td", {}, r.operator || "–"), h("td", { class: "time" }, fmtTime(r.queued_at)), h("td", { class: "time" }, fmtTime(r.started_at)),
       h("td", { class: "time" }, fmtTime(r.finished_at)),
       h("td", { class: "num", title: judged ? null : "not judged: the run did not finish" }, judged ? fmtNum(r.metrics?.torque_rms_error_pct) : "–"));
@@ -83,7 +86,7 @@ export async function archivePage(ctx) {
   put(ctx.main,
     h("div", { class: "card table-card" }, h("div", { class: "table-wrap", tabindex: "0", role: "region", "aria-label": "Runs (scrolls sideways)" },
       h("table", { id: "archive" }, h("caption", { class: "sr-only" }, `Runs ${offset + 1} to ${last} of ${page.total}`),
-        h("thead", {}, h("tr", {}, th("id", "run"), th("status", "status"), th("verdict", "verdict"), col("device"), col("profile"),
+        h("thead", {}, h("tr", {}, th("id", "run"), th("status", "status"), th("verdict", "verdict"), col("unit (lot)"), col("profile"),
           col("job"), col("rig"), col("operator"), th("queued_at", "queued"), th("started_at", "started"), th("finished_at", "ended"), col("RMS error [%]", { class: "num" }))),
         h("tbody", {}, rows)))),
     h("p", { class: "muted", id: "archive-legend" }, "An aborted or cancelled run is listed and counted, but not judged: it has no verdict, its RMS error is not shown, and it is not in the pass rate of the overview."),

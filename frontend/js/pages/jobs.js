@@ -5,6 +5,7 @@ import { navigate } from "../router.js";
 import { can, banner, field, input, textarea, select, showFieldErrors, clearFieldErrors, parseJsonFields, confirmDialog, loading, namedIn } from "../ui.js";
 import { templateButtons, sequencePreview, checksCard } from "../quality.js";
 import { whereIn } from "../errors.js";
+import { startRunDialog } from "../start.js";
 
 const STRATEGIES = [["pressure_limitation", "B: pressure limitation"], ["flow_control", "A: flow control"]];
 const DEFAULT_SEQUENCE = [{ type: "stroke" }];
@@ -32,12 +33,24 @@ export async function jobPage(ctx) {
   const [profile, device, model] = await Promise.all([api(`/profiles/${job.profile_id}`).catch(() => null),
     job.device_id != null ? api(`/devices/${job.device_id}`).catch(() => null) : null, api(`/device-models/${job.device_model_id}`).catch(() => null)]);
   if (!ctx.alive()) return;
-  // the unit under test: the job's pinned unit unless a serial is typed (required without one)
-  const serialIn = h("input", { id: "run-serial", name: "serial", placeholder: device ? `${device.serial} (the job's unit)` : "serial of the unit under test", style: "min-width:14em" });
-  const unitText = () => serialIn.value.trim() || (device ? device.serial : "(no serial given)");
   const modelText = model ? model.model : `device model ${job.device_model_id}`;
   const rigSel = select("rig", rigs.map((r) => [r.name, `${r.name} (${r.status})`]), rigs.find((r) => r.status === "idle")?.name, { id: "run-rig" });
-  const start = h("button", { id: "start-run", onclick: startRun }, "Start run");
+  // the serial is asked in the start dialog (start.js), focused for a barcode scanner
+  const start = h("button", { id: "start-run", onclick: startRun, "aria-haspopup": "dialog" }, "Start run…");
+  const lotSerials = textarea("serials", "", { id: "lot-serials", rows: 5, spellcheck: "false", autocomplete: "off", placeholder: "one serial a line" });
+  const lotCount = h("span", { class: "muted", id: "lot-count", role: "status" }, "no serial yet");
+  lotSerials.addEventListener("input", () => {
+    const k = lotSerials.value.split("\n").filter((l) => l.trim()).length;
+    lotCount.textContent = k ? `${k} serial(s)` : "no serial yet";
+  });
+  const lotBtn = h("button", { type: "submit", id: "lot-start" }, "Queue the lot…");
+  const lotForm = h("form", { class: "card", id: "lot-form", "aria-labelledby": "lot-title" },
+    h("h2", { id: "lot-title" }, "Start a lot"),
+    h("p", { class: "muted" }, "One run of this job for each serial, in this order, on the rig chosen above. Scan the units one after the other: the scanner's Enter starts the next line."),
+    field("Serials (one a line)", lotSerials), lotCount,
+    field("Name of the lot", input("name", "", { id: "lot-name", maxlength: 200, placeholder: `${job.name}: N units` }), "optional"),
+    h("div", { class: "actions" }, lotBtn, h("a", { href: `/lots${qs({ job: job.id })}`, id: "job-lots" }, "Lots of this job")));
+  lotForm.addEventListener("submit", startLot);
   const robust = h("button", { class: "secondary", id: "check-robustness", onclick: checkRobustness, title: "a robustness campaign (Tables IV and V) for this job's profile and device" }, "Check robustness first");
   const checksEl = h("div", { id: "checks-wrap" });
   const override = h("div", { class: "card", id: "override", hidden: true },
@@ -66,10 +79,11 @@ export async function jobPage(ctx) {
   rigSel.addEventListener("change", loadChecks);
   put(ctx.main, h("h1", {}, `Job: ${job.name}`), job.description ? h("p", {}, job.description) : null,
     can("technician") ? h("div", { class: "card actions", id: "start-card" }, h("label", { for: "run-rig" }, "Rig"), rigSel,
-      h("label", { for: "run-serial" }, "Serial"), serialIn, start,
+      start,
       robust, h("a", { class: "button secondary", href: `/jobs/${job.id}/edit`, id: "edit-job" }, "Edit"),
       h("button", { class: "secondary", onclick: retire }, job.retired ? "Restore" : "Retire")) : null,
     can("technician") ? override : null, checksEl,
+    can("technician") ? lotForm : h("p", {}, h("a", { href: `/lots${qs({ job: job.id })}`, id: "job-lots" }, "Lots of this job")),
     h("div", { class: "card" }, dl([
       ["profile", profile ? h("a", { href: `/profiles/${profile.id}` }, `${profile.name} v${profile.version}`) : String(job.profile_id)],
       ["device model", h("span", {}, modelText, " (", h("a", { href: `/devices${qs({ model: job.device_model_id })}` }, "units"), ")")],
@@ -83,27 +97,45 @@ export async function jobPage(ctx) {
     h("p", {}, h("a", { href: `/archive${qs({ job: job.id })}` }, "Runs of this job")));
   if (rigs.length) loadChecks();
 
+  // the dialog is modal (nothing behind it can be clicked) and gives the focus back to the
+  // button when it closes
   async function startRun() {
-    start.disabled = true;
-    const rig = rigs.find((r) => r.name === rigSel.value);
-    const sure = await confirmDialog({ title: `Start a run on ${rigSel.value}?`, confirm: "Start the run", cancel: "Back",
-      body: [h("p", {}, h("strong", {}, "The hydraulics will be pressurised and the valve will move."),
-        " Make sure the guard door is closed and nobody is at the rig."),
-      dl([["job", job.name], ["profile", profile ? `${profile.name} v${profile.version}` : String(job.profile_id)],
-        ["device", `${unitText()} (${modelText})`], ["rig", `${rigSel.value}${rig ? ` (${rig.status}${rig.simulated ? ", simulated" : ""})` : ""}`],
-        ["duration", fmtDuration(job.sequence_duration_s)]])] });
-    if (!sure) { start.disabled = false; return; }
+    const run = await startRunDialog({ job, model, pinned: device, rigs, rig: rigSel.value, profile, extra: overrides });
+    if (run) navigate(`/runs/${run.id}`);
+  }
+  // the refusing checks overridden, when the technician ticked it (with the audited reason)
+  function overrides() {
+    if (!refused.length || !override.querySelector("#override-check").checked) return {};
+    return { override_sizing: refused.includes("sizing"), override_stability: refused.includes("stability"),
+      override_reason: override.querySelector("#override-reason").value };
+  }
+  // a lot: one run per serial (a line each; a scanner's Enter starts the next line), asked first
+  async function startLot(e) {
+    e.preventDefault();
+    clearFieldErrors(lotForm);
+    const lines = lotForm.serials.value.split("\n");
+    const serials = []; const lineOf = [];
+    lines.forEach((l, i) => { if (l.trim()) { serials.push(l.trim()); lineOf.push(i + 1); } });
+    if (!serials.length) { showFieldErrors(lotForm, null, { extra: { serials: ["Scan or type one serial a line."] } }); return; }
+    const rig = rigSel.value;
+    const sure = await confirmDialog({ title: `Queue a lot of ${serials.length} unit(s) on ${rig}?`, confirm: "Queue the lot", cancel: "Back",
+      body: [h("p", {}, h("strong", {}, "Each run pressurises the hydraulics and moves the valve,"), " one unit after the other: make sure each unit is mounted when its run starts."),
+        dl([["job", job.name], ["device model", modelText], ["rig", rig], ["units", String(serials.length)],
+          ["expected duration", `${fmtDuration(job.sequence_duration_s)} a unit`], ["serials", serials.join(", ")]])] });
+    if (!sure) return;
+    lotBtn.disabled = true;
     try {
-      const body = { rig: rigSel.value };
-      if (serialIn.value.trim()) body.serial = serialIn.value.trim();
-      if (refused.length && override.querySelector("#override-check").checked) {
-        body.override_sizing = refused.includes("sizing");
-        body.override_stability = refused.includes("stability");
-        body.override_reason = override.querySelector("#override-reason").value;
-      }
-      const run = await api(`/jobs/${job.id}/runs`, { method: "POST", body });
-      navigate(`/runs/${run.id}`);
-    } catch (err) { banner(err.message); start.disabled = false; }
+      const body = { serials, rig, ...overrides() };
+      const lotName = lotForm.querySelector("#lot-name").value.trim();
+      if (lotName) body.name = lotName;
+      const lot = await api(`/jobs/${job.id}/lots`, { method: "POST", body });
+      navigate(`/lots/${lot.id}`);
+    } catch (err) {
+      lotBtn.disabled = false;
+      // a serial refused: its line and the serial, next to the list
+      const locate = (f, rest) => (f === "serials" && typeof rest[0] === "number" ? `line ${lineOf[rest[0]] ?? rest[0] + 1} (${serials[rest[0]] ?? "?"})` : null);
+      if (err.status === 422) showFieldErrors(lotForm, err, { locate }); else banner(err.message);
+    }
   }
   async function checkRobustness() {
     robust.disabled = true;

@@ -2,7 +2,7 @@
 // zoom re-queries the trace at full resolution for the window), each with a caption in words,
 // metrics, criteria, identity, downloads, the snapshot. An abort reason is said in plain words
 // with what to do next, the technical reason beside it.
-import { api, qs } from "../api.js";
+import { api, all, qs } from "../api.js";
 import { h, put, clear, badge, fmtNum, fmtTime, fmtUnix, fmtDuration, dl, table } from "../dom.js";
 import { timePlot, xyPlot, plotFigure, describeSeries, COLOURS } from "../plots.js";
 import { liveRun } from "../live.js";
@@ -11,6 +11,7 @@ import { banner, can, confirmDialog } from "../ui.js";
 import { testTypePlots } from "../quality.js";
 import { abortReason } from "../errors.js";
 import { interlockPanel, followRig } from "../interlocks.js";
+import { startRunDialog } from "../start.js";
 
 const TERMINAL = new Set(["finished", "aborted", "cancelled"]);
 const MAX_POINTS = 4000;
@@ -49,6 +50,7 @@ export async function runPage(ctx) {
     return;
   }
   if (run.abort_reason) put(ctx.main, abortCard(run));
+  if (can("technician")) put(ctx.main, nextCard(run));
   if (run.status === "finished" && can("technician")) put(ctx.main, goldenCard(run, snap));
   const downloads = h("div", { class: "actions", id: "downloads" },
     h("a", { class: "button secondary", href: `/api/v1/runs/${id}/trace.csv`, download: "", id: "dl-csv" }, "Trace CSV"),
@@ -76,6 +78,29 @@ export async function runPage(ctx) {
     if (!ctx.alive()) { extra.forEach((u) => u.destroy()); return; }
     ctx.onCleanup(() => extra.forEach((u) => u.destroy()));
   } catch (err) { tt.append(h("p", { class: "error" }, err.message)); }
+}
+
+// After a run: the next unit of the same job on the same rig (the start dialog with an empty
+// serial, focused for the scanner), or the same unit again; both ask in the start dialog.
+function nextCard(run) {
+  const next = h("button", { id: "next-unit", "aria-haspopup": "dialog", onclick: () => again(next, "") }, "Next unit…");
+  const same = h("button", { class: "secondary", id: "run-again", "aria-haspopup": "dialog", onclick: () => again(same, run.serial ?? "") },
+    `Run again${run.serial ? ` (${run.serial})` : ""}…`);
+  async function again(btn, serial) {
+    btn.disabled = true;
+    try {
+      const [job, rigs] = await Promise.all([api(`/jobs/${run.job_id}`), all("/rigs")]);
+      const [model, pinned] = await Promise.all([api(`/device-models/${job.device_model_id}`).catch(() => null),
+        job.device_id != null ? api(`/devices/${job.device_id}`).catch(() => null) : null]);
+      btn.disabled = false;
+      btn.focus();
+      const started = await startRunDialog({ job, model, pinned, rigs, rig: run.rig, serial });
+      if (started) navigate(`/runs/${started.id}`);
+    } catch (err) { banner(err.message); } finally { btn.disabled = false; }
+  }
+  return h("div", { class: "card actions", id: "next-card", role: "group", "aria-label": "Test another unit" },
+    next, same, h("span", { class: "muted" }, `job ${(run.snapshot?.job || {}).name || run.job_id} on ${run.rig}`),
+    run.lot_id != null ? h("a", { href: `/lots/${run.lot_id}`, id: "run-lot" }, `lot ${run.lot_id}`) : null);
 }
 
 export function validityBanner(run) {
