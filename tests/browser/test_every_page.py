@@ -55,7 +55,7 @@ def site(served_lockstep):
     prof = job["profile_id"]
     common = ["/", "/archive", "/overview", "/overview?by=operator&days=7", "/profiles",
               f"/profiles/{prof}", "/devices", f"/devices/{dev}", f"/devices/{dev}/history",
-              "/jobs", f"/jobs/{job['id']}",
+              "/jobs", f"/jobs/{job['id']}", "/lots",
               "/campaigns", f"/campaigns/{c.json()['id']}", f"/runs/{run['id']}", "/signin"]
     writer = ["/profiles/new", "/profiles/import", f"/profiles/{prof}/edit", "/devices/new",
               "/jobs/new", f"/jobs/{job['id']}/edit"]
