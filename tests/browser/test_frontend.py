@@ -236,7 +236,8 @@ def test_a_viewer_sees_no_write_buttons_and_tablet_width_works(served, browser, 
             page.goto(served.base + path)
             page.wait_for_selector(sel)
             for write in ("#start-run", "#new-profile", "#import-profile", "#new-device",
-                          "#new-job", "#edit-job", "#edit-profile", "#cancel-run"):
+                          "#new-job", "#edit-job", "#edit-profile", "#cancel-run",
+                          "#lot-start", "#next-unit", "#run-again"):
                 assert page.query_selector(write) is None, (path, write)
         page.goto(f"{served.base}/devices/1")
         page.wait_for_selector("#device-form")

@@ -100,7 +100,8 @@ export async function jobPage(ctx) {
   // the dialog is modal (nothing behind it can be clicked) and gives the focus back to the
   // button when it closes
   async function startRun() {
-    const run = await startRunDialog({ job, model, pinned: device, rigs, rig: rigSel.value, profile, extra: overrides });
+    // a job that pins a unit: its serial prefilled (selected: a scan replaces it)
+    const run = await startRunDialog({ job, model, pinned: device, rigs, rig: rigSel.value, profile, serial: device ? device.serial : "", extra: overrides });
     if (run) navigate(`/runs/${run.id}`);
   }
   // the refusing checks overridden, when the technician ticked it (with the audited reason)
