@@ -136,6 +136,8 @@ def test_the_technicians_day_and_the_managers_archive(served, page, watch, tmp_p
     shot(page, "run-detail")
 
     # zoom: the visible window is fetched again, at full resolution
+    # (in view first: the mouse acts at viewport coordinates)
+    page.locator("#plot-torque .u-over").scroll_into_view_if_needed()
     over = page.query_selector("#plot-torque .u-over").bounding_box()
     y = over["y"] + over["height"] / 2
     with page.expect_response(lambda r: "/trace?" in r.url and "t0_s=" in r.url) as resp:
