@@ -63,7 +63,10 @@ export function badge(text, kind) { return h("span", { class: `badge ${kind || t
 export function link(href, ...children) { return h("a", { href }, ...children); }
 
 export function table(headers, rows, attrs = {}) {
-  return h("div", { class: "table-wrap" }, h("table", attrs,
+  // a wrapper that may scroll sideways is reachable by the keyboard (axe:
+  // scrollable-region-focusable), named by the table's label or its first columns
+  const name = attrs["aria-label"] || `table of ${headers.filter((x) => !(x instanceof Node)).slice(0, 3).join(", ")}`;
+  return h("div", { class: "table-wrap", tabindex: "0", role: "region", "aria-label": name }, h("table", attrs,
     h("thead", {}, h("tr", {}, headers.map((x) => (x instanceof Node ? x : h("th", {}, x))))),
     h("tbody", {}, rows)));
 }
