@@ -136,6 +136,8 @@ def test_the_technicians_day_and_the_managers_archive(served, page, watch, tmp_p
     shot(page, "run-detail")
 
     # zoom: the visible window is fetched again, at full resolution
+    # (in view first: the mouse acts at viewport coordinates)
+    page.locator("#plot-torque .u-over").scroll_into_view_if_needed()
     over = page.query_selector("#plot-torque .u-over").bounding_box()
     y = over["y"] + over["height"] / 2
     with page.expect_response(lambda r: "/trace?" in r.url and "t0_s=" in r.url) as resp:
@@ -236,7 +238,8 @@ def test_a_viewer_sees_no_write_buttons_and_tablet_width_works(served, browser, 
             page.goto(served.base + path)
             page.wait_for_selector(sel)
             for write in ("#start-run", "#new-profile", "#import-profile", "#new-device",
-                          "#new-job", "#edit-job", "#edit-profile", "#cancel-run"):
+                          "#new-job", "#edit-job", "#edit-profile", "#cancel-run",
+                          "#lot-start", "#next-unit", "#run-again"):
                 assert page.query_selector(write) is None, (path, write)
         page.goto(f"{served.base}/devices/1")
         page.wait_for_selector("#device-form")
