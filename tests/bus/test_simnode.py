@@ -41,7 +41,12 @@ def test_lockstep_node_advances_one_period_per_command():
             bus.send(codec.command(pressure_ref_bar=144.0, valve_command=0.0,
                                    positioner_setpoint_deg=0.0, distributor=1, mode=0,
                                    counter=k))
-            got = [f for _, f in _collect(bus, codec, 0.05) if isinstance(f, Motion)]
+            # the period's answer (however long a loaded host takes), and nothing after it
+            got: list[Motion] = []
+            end = time.monotonic() + 10.0
+            while not got and time.monotonic() < end:
+                got = [f for _, f in _collect(bus, codec, 0.05) if isinstance(f, Motion)]
+            got += [f for _, f in _collect(bus, codec, 0.05) if isinstance(f, Motion)]
             assert [f.sample for f in got] == [2 + k]
         assert node.periods == 5
         assert node.mode == Mode.RUN
