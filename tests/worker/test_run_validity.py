@@ -4,6 +4,7 @@ its reason, and the API and the archive say so beside the verdict."""
 
 from __future__ import annotations
 
+import csv
 import io
 import time
 
@@ -114,6 +115,11 @@ def test_the_rigs_limits_when_queued_are_the_ones_judged_by(client, db):
     assert run["validity_reasons"] == ["5 control-loop overruns (0.05 % of 10000 periods)"]
     assert run["verdict_label"] == ("PASS — invalid: 5 control-loop overruns (0.05 % of "
                                     "10000 periods)")
+    # the archive's CSV says it too, never a bare pass
+    rows = list(csv.DictReader(io.StringIO(client.get(
+        "/api/v1/runs.csv", params={"validity": "invalid"}).text)))
+    assert [(r["id"], r["verdict"], r["validity"], r["verdict_label"]) for r in rows] == [
+        (str(run_id), "pass", "invalid", run["verdict_label"])]
 
 
 def test_runs_recorded_before_are_unjudged_and_filterable(client, db):

@@ -34,6 +34,7 @@ from valverig.db.models import (
 )
 from valverig.errors import Issue
 from valverig.reports.identity import RunIdentity
+from valverig.validity import verdict_label
 
 router = APIRouter(tags=["exports"], route_class=StrictJSONRoute)
 
@@ -145,7 +146,7 @@ CSV_COLUMNS = ("id", "status", "verdict", "rig", "job_id", "job", "device_id",
                "device_serial", "device_model", "profile_id", "profile", "profile_version",
                "strategy", "operator", "queued_at", "started_at", "finished_at",
                "torque_rms_error_pct", "torque_peak_error_pct", "abort_reason",
-               "software_version")
+               "software_version", "validity", "verdict_label")
 CSV_PAGE = 500
 
 
@@ -179,7 +180,8 @@ def _csv_row(run: Run, names: dict[str, dict[int, tuple]]) -> list[object]:
             run.started_at.isoformat() if run.started_at else "",
             run.finished_at.isoformat() if run.finished_at else "",
             m.get("torque_rms_error_pct", ""), m.get("torque_peak_error_pct", ""),
-            run.abort_reason or "", run.software_version]
+            run.abort_reason or "", run.software_version, run.validity or "",
+            verdict_label(run.verdict, run.validity, run.validity_reasons) or ""]
 
 
 @router.get("/runs.csv", response_class=StreamingResponse, dependencies=[require("viewer")],
