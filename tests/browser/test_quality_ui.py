@@ -80,13 +80,17 @@ def test_test_types_checks_and_calibrations_in_the_browser(served_lockstep, page
     page.wait_for_selector("#job-form")
     page.select_option("[name=profile_id]", str(profile))
     page.fill("[name=sequence]", "[]")
-    page.click("#sequence-templates [data-template=ramp_loop]")
-    page.wait_for_selector("#preview-duration")
-    page.wait_for_selector("#preview-plot canvas")
     expected = api.post("/jobs/sequence-preview", json={
         "profile_id": profile, "sequence": [{"type": "ramp_loop", "from_deg": 20,
                                              "to_deg": 70, "speed_deg_s": 0.5,
                                              "hold_s": 2}]}).json()
+    page.click("#sequence-templates [data-template=ramp_loop]")
+    # the preview of the sequence before the template may still be shown: wait for this one
+    page.wait_for_function("([sel, text]) => (document.querySelector(sel)?.textContent || '')"
+                           ".includes(text)",
+                           arg=["#preview-duration", f"{expected['duration_s']:.6g} s"],
+                           timeout=60_000)
+    page.wait_for_selector("#preview-plot canvas")
     assert f"{expected['duration_s']:.6g} s" in page.inner_text("#preview-duration")
     assert "loop" in page.text_content("#preview-segments")
     shot(page, "job-editor-preview")
