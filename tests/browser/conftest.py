@@ -5,6 +5,7 @@ skipped with the reason, or fail when ``VALVERIG_REQUIRE_BROWSER=1`` (CI)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -80,14 +81,37 @@ def watch() -> ConsoleWatch:
     return ConsoleWatch()
 
 
-@pytest.fixture()
-def page(browser, served, watch):
-    """A page of the served app signed in as the admin (a test file may define its own)."""
+@contextlib.contextmanager
+def _new_page(browser, watch: ConsoleWatch) -> Iterator[object]:
     ctx = browser.new_context(viewport={"width": 1280, "height": 900})
     p = ctx.new_page()
     watch.attach(p)
-    sign_in(p, served.base, "admin", ADMIN_PASSWORD)
-    yield p
-    # a poll caught in a route handler as the page closes must not fail the next test
-    p.unroute_all(behavior="ignoreErrors")
-    ctx.close()
+    try:
+        yield p
+    finally:
+        # a poll caught in a route handler as the page closes must not fail the next test
+        p.unroute_all(behavior="ignoreErrors")
+        ctx.close()
+
+
+@pytest.fixture()
+def page(browser, served, watch):
+    """A page of the served app signed in as the admin (a test file may define its own)."""
+    with _new_page(browser, watch) as p:
+        sign_in(p, served.base, "admin", ADMIN_PASSWORD)
+        yield p
+
+
+@pytest.fixture()
+def lockstep_page(browser, served_lockstep, watch):
+    """A page of the lockstep served app signed in as the admin."""
+    with _new_page(browser, watch) as p:
+        sign_in(p, served_lockstep.base, "admin", ADMIN_PASSWORD)
+        yield p
+
+
+@pytest.fixture()
+def blank_page(browser, watch):
+    """A page nobody is signed in on (the test signs in where and as whom it needs)."""
+    with _new_page(browser, watch) as p:
+        yield p

@@ -9,22 +9,11 @@ import time
 
 import pytest
 
-from helpers.browser import ADMIN_PASSWORD, axe_violations, shot, sign_in
+from helpers.browser import axe_violations, shot
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 
 MESSAGE = "Fit the torque adapter, then confirm"
-
-
-@pytest.fixture()
-def lockstep_page(browser, served_lockstep, watch):
-    ctx = browser.new_context(viewport={"width": 1280, "height": 900})
-    p = ctx.new_page()
-    watch.attach(p)
-    sign_in(p, served_lockstep.base, "admin", ADMIN_PASSWORD)
-    yield p
-    p.unroute_all(behavior="ignoreErrors")
-    ctx.close()
 
 
 def _status(api, run_id: int, wanted: set[str], timeout_s: float = 120.0) -> dict:

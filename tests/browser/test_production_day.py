@@ -29,15 +29,6 @@ pytestmark = [pytest.mark.browser, pytest.mark.timeout(900)]
 RUN_TIMEOUT_S = 300.0
 
 
-@pytest.fixture()
-def page(browser, watch):
-    ctx = browser.new_context(viewport={"width": 1280, "height": 900})
-    p = ctx.new_page()
-    watch.attach(p)
-    yield p
-    ctx.close()
-
-
 def _no_problems(page, where: str) -> None:
     problems = [f"{where}: shows {line!r}" for line in visible_text_has_null(page)]
     problems += [f"{where}: axe {v['impact']} {v['id']} ({v['help']}) at {v['nodes']}"
@@ -64,7 +55,8 @@ def _duration_text(s: float) -> str:
     return f"{m} min {s - 60 * m:.0f} s" if m else f"{s:.1f} s"
 
 
-def test_a_production_day_in_the_browser(served_lockstep, page, watch):
+def test_a_production_day_in_the_browser(served_lockstep, blank_page, watch):
+    page = blank_page
     base, api = served_lockstep.base, served_lockstep.api
     demo = api.get("/jobs/1").json()
     model = api.get(f"/device-models/{demo['device_model_id']}").json()

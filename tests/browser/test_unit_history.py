@@ -24,15 +24,6 @@ from helpers.browser import (
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(600)]
 
 
-@pytest.fixture()
-def page(browser, watch):
-    ctx = browser.new_context(viewport={"width": 1280, "height": 900})
-    p = ctx.new_page()
-    watch.attach(p)
-    yield p
-    ctx.close()
-
-
 def _finished_run(api, job_id: int, timeout_s: float = 240.0) -> dict:
     r = api.post(f"/jobs/{job_id}/runs", json={"rig": "sim-1"})
     assert r.status_code == 202, r.text
@@ -54,7 +45,8 @@ def _no_problems(page, where: str) -> None:
     assert not problems, "\n".join(problems)
 
 
-def test_golden_run_and_the_units_signature_in_the_browser(served_lockstep, page, watch):
+def test_golden_run_and_the_units_signature_in_the_browser(served_lockstep, blank_page, watch):
+    page = blank_page
     base, api = served_lockstep.base, served_lockstep.api
     demo = api.get("/jobs/1").json()
     body = {k: demo[k] for k in ("profile_id", "device_id", "strategy", "sequence")}
